@@ -98,20 +98,28 @@ def _model(args: argparse.Namespace) -> int:
     return 0 if ok else 1
 
 
-def _analyze(args: argparse.Namespace) -> int:
-    """The sagittal pipeline (`gaitjax.pipeline.analyze_sagittal`) on a bundled trial, sampled
-    like a lab would (markers at `--rate` with `--noise` mm, the plate at `--force-rate`), with
-    every table, the summary and the plots written into `--out`."""
+def _progress(start: float):
+    def report(stage: str) -> None:
+        print(f"  [{time.perf_counter() - start:6.1f} s] {stage.replace('_', ' ')}", file=sys.stderr, flush=True)
+
+    return report
+
+
+def _analyze_isb(args: argparse.Namespace) -> int:
+    """The sagittal pipeline (`gaitjax.pipeline.analyze_sagittal`) on the ISB running trial,
+    sampled like a lab would (markers at `--rate` with `--noise` mm, the plate at `--force-rate`)."""
     from gaitjax.examples import isb_running
     from gaitjax.examples.isb import SEGMENTS
-    from gaitjax.pipeline import analyze_sagittal, write_outputs
+    from gaitjax.pipeline import analyze_sagittal
+    from gaitjax.report import write_outputs
 
     trial = isb_running()
     step, fstep = int(round(10_000 / args.rate)), int(round(10_000 / args.force_rate))
     t, points = _sampled(trial, step, args.noise, args.seed)
     forces = {"force": trial.force[::fstep], "cop": trial.cop_x[::fstep]}
     cutoff = args.cutoff if args.cutoff == "residual" else float(args.cutoff)
-    result = analyze_sagittal(points, t, forces, trial.t[::fstep], segments=SEGMENTS, cutoff=cutoff)
+    result = analyze_sagittal(points, t, forces, trial.t[::fstep], segments=SEGMENTS, cutoff=cutoff,
+                              progress=_progress(time.perf_counter()))  # fmt: skip
     truth = dict(zip(("hip", "knee", "ankle"), trial.moments[::step].T, strict=True))
     paths = write_outputs(result, args.out, truth=truth)
     summary = result.summary()
@@ -125,6 +133,98 @@ def _analyze(args: argparse.Namespace) -> int:
         rms = {j: float(np.sqrt(np.mean((m[j][stance] - truth[j][stance]) ** 2))) for j in truth}
         print(f"  RMS error over stance, {variant:13s}: " + ", ".join(f"{j} {v:.2f} N·m" for j, v in rms.items()))
     print(f"wrote {len(paths)} files to {args.out}")
+    return 0
+
+
+def _read_markers(path: str, up: str | None):
+    from gaitjax.io import read_c3d, read_csv_markers, read_trc
+
+    ext = path.lower().rsplit(".", 1)[-1]
+    signed = None if up is None else "+" + up
+    if ext == "c3d":
+        return read_c3d(path, up=signed).markers
+    if ext == "trc":
+        return read_trc(path, up=signed or "+y")
+    if ext == "csv":
+        return read_csv_markers(path, up=signed or "+y")
+    raise ValueError(f"{path}: unknown marker file type .{ext}; give a .c3d, .trc or .csv file")
+
+
+def _read_forces(path: str, up: str | None):
+    from gaitjax.io import read_c3d, read_csv_reactions, read_grf_mot
+
+    ext = path.lower().rsplit(".", 1)[-1]
+    if ext == "c3d":
+        return [p.reactions for p in read_c3d(path, up=None if up is None else "+" + up).plates]
+    if ext == "mot":
+        return list(read_grf_mot(path).values())
+    if ext == "csv":
+        return read_csv_reactions(path, up="+" + (up or "y"))
+    raise ValueError(f"{path}: unknown force file type .{ext}; give a .c3d, .mot or .csv file")
+
+
+def _guess_map(trial):
+    from gaitjax.landmarks import BUILTIN_MAPS, builtin_map
+
+    for name in BUILTIN_MAPS:
+        m = builtin_map(name)
+        if set(m.markers()) <= set(trial.names):
+            return m
+    raise ValueError(
+        f"{trial.source}: unknown marker set (none of the bundled maps {', '.join(BUILTIN_MAPS)} finds all its "
+        "markers there); write a marker map for it and pass --marker-map MAP.toml"
+    )
+
+
+def _analyze(args: argparse.Namespace) -> int:
+    """A lab trial through the whole-body pipeline (`gaitjax.pipeline.analyze_trial`) — the
+    bundled walking trial, or `--markers`/`--forces` files — with every table, the summary and
+    the plots written into `--out`; or the ISB running example (`--example isb-running`)."""
+    from gaitjax.landmarks import load_marker_map
+    from gaitjax.pipeline import analyze_trial
+    from gaitjax.report import write_outputs
+
+    example = args.example or (None if args.markers else "walking")
+    if example == "isb-running":
+        return _analyze_isb(args)
+    start = time.perf_counter()
+    try:
+        if example == "walking":
+            from gaitjax.examples import walking_example
+
+            ex = walking_example()
+            markers, plates, static = ex.markers, ex.plates, ex.static
+            marker_map = load_marker_map(args.marker_map or ex.marker_map)
+            mass, height = args.mass or ex.mass, args.height or ex.height
+            print(f"OpenSim subject01 walk1 (Gait2354 example): {len(markers.t)} frames at {markers.rate:g} Hz, "
+                  f"{len(markers.names)} markers, static trial, {mass:g} kg, {height:g} m")
+        else:
+            if not args.forces or args.mass is None or args.height is None:
+                raise ValueError("--markers needs --forces, --mass and --height too")
+            if args.model != "whole-body":
+                raise ValueError("lab trials run through the whole-body model; the sagittal model runs "
+                                 "--example isb-running")  # fmt: skip
+            markers = _read_markers(args.markers, args.up)
+            plates = _read_forces(args.forces, args.up or markers.up.lstrip("+-"))
+            static = _read_markers(args.static, args.up) if args.static else None
+            marker_map = load_marker_map(args.marker_map) if args.marker_map else _guess_map(markers)
+            mass, height = args.mass, args.height
+        result = analyze_trial(markers, plates, marker_map=marker_map, static=static, mass=mass, height=height,
+                               segments=args.segments, progress=_progress(start))  # fmt: skip
+        paths = write_outputs(result, args.out)
+    except (ValueError, KeyError, RuntimeError) as e:  # every gaitjax input error is one of these
+        print(f"gaitjax analyze: {e}", file=sys.stderr)
+        return 2
+    s = result.summary()
+    c = s["checks"]
+    print(f"cut-off {result.cutoff:.2f} Hz (markers and plates); max |Φ| before / after projection: "
+          "{before_projection:.3e} / {after_projection:.3e}".format(**s["max_constraint_violation"]))
+    pf = c["peak_plantarflexor_moment_nm_per_kg"]
+    print(f"peak plantarflexor moment: right {pf['r']:.2f}, left {pf['l']:.2f} N·m/kg")
+    v = c["vertical_residual_force"]
+    print(f"vertical base residual force: peak {v['peak_n']:.0f} N ({100 * v['peak_body_weight']:.0f} % of body "
+          f"weight), RMS {v['rms_n']:.0f} N")
+    print(f"wrote {len(paths)} files to {args.out} in {time.perf_counter() - start:.1f} s")
     return 0
 
 
@@ -144,14 +244,25 @@ def main(argv: list[str] | None = None) -> int:
     model.add_argument("--side", choices=["r", "l"], default="r", help="leg (sagittal)")
     model.add_argument("--trunk", action="store_true", help="add a trunk as the base body (sagittal)")
     model.set_defaults(run=_model)
-    analyze = commands.add_parser("analyze", help="inverse dynamics of a bundled trial, tables and plots")
-    analyze.add_argument("--example", choices=["isb-running"], default="isb-running")
+    analyze = commands.add_parser("analyze", help="joint moments of a lab trial (or a bundled one), tables and plots")
+    analyze.add_argument("--example", nargs="?", const="walking", choices=["walking", "isb-running"],
+                         help="a bundled trial (default when no --markers: walking)")
+    analyze.add_argument("--markers", help="marker file: .c3d, .trc or .csv")
+    analyze.add_argument("--forces", help="force file: .c3d (its plates), OpenSim .mot (with its .xml), or .csv")
+    analyze.add_argument("--static", help="static (standing) trial for the marker map's clusters")
+    analyze.add_argument("--model", choices=["whole-body", "sagittal"], default="whole-body")
+    analyze.add_argument("--marker-map", help="TOML marker map, or a bundled map's name")
+    analyze.add_argument("--segments", help="TOML file of measured segment properties")
+    analyze.add_argument("--mass", type=float, help="subject mass, kg")
+    analyze.add_argument("--height", type=float, help="subject height, m")
+    analyze.add_argument("--up", choices=["y", "z"], help="vertical axis of the files (C3D: read from the file)")
     analyze.add_argument("--out", required=True, help="directory to write the results into")
-    analyze.add_argument("--rate", type=float, default=100.0, help="marker rate, Hz (divides 10 kHz)")
-    analyze.add_argument("--force-rate", type=float, default=1000.0, help="plate rate, Hz (divides 10 kHz)")
-    analyze.add_argument("--noise", type=float, default=1.0, help="noise added to every marker coordinate, mm")
-    analyze.add_argument("--seed", type=int, default=0)
-    analyze.add_argument("--cutoff", default="residual", help="'residual' or a cut-off in Hz")
+    isb = analyze.add_argument_group("isb-running example")
+    isb.add_argument("--rate", type=float, default=100.0, help="marker rate, Hz (divides 10 kHz)")
+    isb.add_argument("--force-rate", type=float, default=1000.0, help="plate rate, Hz (divides 10 kHz)")
+    isb.add_argument("--noise", type=float, default=1.0, help="noise added to every marker coordinate, mm")
+    isb.add_argument("--seed", type=int, default=0)
+    isb.add_argument("--cutoff", default="residual", help="'residual' or a cut-off in Hz")
     analyze.set_defaults(run=_analyze)
     args = parser.parse_args(argv)
     return args.run(args)

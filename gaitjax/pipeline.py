@@ -1,9 +1,15 @@
-"""The sagittal pipeline end to end, as the paper runs it (Silva & Ambrósio 2002, §5):
+"""The pipeline end to end, as the paper runs it (Silva & Ambrósio 2002, §5):
 
 ```python
-result = analyze_sagittal(points, t, forces, force_t, segments=SEGMENTS)
+result = analyze_trial(markers, plates, marker_map=m, static=s, mass=72.6, height=1.80)  # lab trial
+result = analyze_sagittal(points, t, forces, force_t, segments=SEGMENTS)                # planar leg
 ```
 
+`analyze_trial` reads like this (`analyze_sagittal` starts from points, at step 1):
+
+0. **Condition.** Trim to the frames where the marker map's markers are all seen, fill short
+   gaps by spline; the anatomical points come from the filtered markers by the marker map
+   (`gaitjax.landmarks`), and everything is turned into the model's axes (y up, facing +x).
 1. **Filter.** Markers by a zero-phase Butterworth low-pass (Winter's residual analysis picks
    the cut-off, or give one). The ground reaction is filtered at the *same* cut-off by default:
    van den Bogert & de Koning (1996) showed that filtering the two sides of the Newton–Euler
@@ -13,17 +19,18 @@ result = analyze_sagittal(points, t, forces, force_t, segments=SEGMENTS)
    then resampled to the marker frames.
 2. **Consistent kinematics.** Calibrate the model (trial-average lengths), project every frame
    onto ``Φ(q, t) = 0``, then solve ``Φ_q q̇ = ν`` and ``Φ_q q̈ = γ``.
-3. **Inverse dynamics.** ``Φ_qᵀ λ = g − M q̈ − …`` with gravity and the ground load on the foot.
+3. **Inverse dynamics.** ``Φ_qᵀ λ = g − M q̈ − …`` with gravity and the ground load on each
+   foot (plates assigned to the foot standing on them).
 4. **Report.** Joint moments, reactions, residuals, and the two comparison variants the
    paper's argument needs, from the same filtered points:
    - ``nonconsistent``: cubic-spline derivatives of the filtered (measured) coordinates;
    - ``mixed``: the consistent positions with cubic-spline derivatives of them.
 
 Core math stays in `gaitjax.kinematics` / `gaitjax.dynamics`; this module only orders the calls.
-Files and plots are written by `write_outputs` (imports matplotlib lazily, Agg backend).
+Files and plots are written by `gaitjax.report.write_outputs`.
 
-Moment convention of `SagittalResult.joint_moments`: the data's (Winter's, the ISB set's) —
-the moment of the proximal segment on the distal one about the joint, counter-clockwise
+Moment convention of `Result.joint_moments` for `analyze_sagittal`: the data's (Winter's, the
+ISB set's) — the moment of the proximal segment on the distal one about the joint, counter-clockwise
 (+z of the lab, seen from the right) positive. Hip: the thigh's base residual moment about the
 hip (the thigh is the base). Winter's support moment: extensors positive,
 ``−hip + knee − ankle`` in that convention.
@@ -31,10 +38,9 @@ hip (the thigh is the base). Winter's support moment: extensors positive,
 
 from __future__ import annotations
 
-import os
 import time
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 
 import jax
 import jax.numpy as jnp
@@ -49,65 +55,83 @@ from .kinematics import (
     driver_values,
     spline_kinematics,
 )
-from .models import sagittal_leg
+from .io import GroundReactions, MarkerTrial, assign_plates, resample_reactions
+from .io.trial import axis_vector, lab_rotation
+from .kinematics import MissingDataError
+from .landmarks import MarkerMap, anatomical_points
+from .models import sagittal_leg, whole_body
+from .models.anthropometry import load_overrides
+from .models.whole_body import SEGMENTS as WB_SEGMENTS
+from .models.whole_body import whole_body_topology
+from .signal import fill_gaps
 from .signal import butterworth_lowpass, residual_analysis, resample
+from .signal.residual import SEARCH_RANGES
 from .signal import same_cutoff as _same_cutoff
 from .signal.spline import fit_spline
 
-__all__ = ["SagittalResult", "analyze_sagittal", "write_outputs", "VARIANTS"]
+__all__ = ["Result", "VARIANTS", "analyze_sagittal", "analyze_trial", "facing_axis"]
 
 VARIANTS = ("consistent", "nonconsistent", "mixed")
 
 
-@dataclass(frozen=True)
-class SagittalResult:
-    """What `analyze_sagittal` found.
+@dataclass(frozen=True, eq=False)
+class Result:
+    """What a pipeline run found (`analyze_sagittal`, `analyze_trial`).
 
     **Fields:**
-    - `t` `(T,)` marker times (s); `side`.
+    - `t` `(T,)` marker times (s).
     - `cutoff`: markers' cut-off (Hz); `force_cutoff`: the ground reaction's (Hz).
     - `residual`: the markers' `ResidualAnalysis` (``None`` if the cut-off was given).
-    - `points`: filtered marker trajectories, name → `(T, 3)`.
-    - `force`, `moment` `(T, 3)`: filtered ground force and its moment about the lab origin,
-      at the marker frames.
+    - `points`: filtered anatomical points, name → `(T, 3)` (lab, y up).
+    - `ground`: side → (force `(T, 3)` N, its moment about the lab origin `(T, 3)` N·m),
+      filtered, at the marker frames.
     - `model`: the calibrated `Model`; `inertia`: its `BodyInertia`.
     - `kinematics`: the consistent `KinematicsSolution`; `variants`: variant name (see
       `VARIANTS`) → `Kinematics`; `dynamics`: variant name → `InverseDynamics`.
-    - `timings`: stage → seconds (wall clock, compilation included).
+    - `joints`: side → ``hip``/``knee``/``ankle`` → (column key, sign that makes it positive in
+      extension / plantarflexion, for Winter's support moment).
+    - `subject`: what was analysed (files, model, height, mass); `checks`: plain numbers of
+      the run's quality checks; `landmarks`: the `Landmarks` of a lab trial (else ``None``).
+    - `angles`: `(T, n_dof)` driver values for reports (rad; base positions m);
+      `timings`: stage → seconds (wall clock, compilation included).
     """
 
     t: np.ndarray
-    side: str
     cutoff: float
     force_cutoff: float
     residual: object
     points: dict
-    force: np.ndarray
-    moment: np.ndarray
+    ground: dict
     model: object
     inertia: BodyInertia
     kinematics: KinematicsSolution
     variants: dict
     dynamics: dict
+    joints: dict
+    subject: dict = field(default_factory=dict)
+    checks: dict = field(default_factory=dict)
+    landmarks: object = None
+    angles: np.ndarray | None = None
     timings: dict = field(default_factory=dict)
 
-    def joint_moments(self, variant: str = "consistent") -> dict[str, np.ndarray]:
-        """``hip``, ``knee``, ``ankle`` moments `(T,)` (N·m, data convention, module docstring)
-        and Winter's ``support`` moment."""
+    @property
+    def sides(self) -> tuple[str, ...]:
+        return tuple(self.joints)
+
+    def joint_moments(self, variant: str = "consistent", side: str | None = None) -> dict[str, np.ndarray]:
+        """``hip``, ``knee``, ``ankle`` moments `(T,)` (N·m, in the column's sign convention)
+        and Winter's ``support`` moment (extensors +) of `side` (default: the first)."""
         res = self.dynamics[variant]
-        s = self.side
-        out = {
-            "hip": res.column(f"residual_moment/thigh_{s}/z"),
-            "knee": res.column(f"reaction_moment/knee_{s}/z"),
-            "ankle": res.column(f"reaction_moment/ankle_{s}/z"),
-        }
-        out["support"] = support_moment(res, _extensors(s))
+        joints = self.joints[side or self.sides[0]]
+        out = {j: res.column(key) for j, (key, _) in joints.items()}
+        out["support"] = support_moment(res, {key: sign for key, sign in joints.values()})
         return out
 
     def summary(self) -> dict:
         """Plain numbers for `summary.json`."""
         k = self.kinematics
         out = {
+            "subject": dict(self.subject),
             "frames": len(self.t),
             "rate_hz": float(1.0 / np.median(np.diff(self.t))),
             "cutoff_hz": {"markers": self.cutoff, "forces": self.force_cutoff},
@@ -121,6 +145,8 @@ class SagittalResult:
                 "iterations_max": int(np.max(k.iterations)),
             },
             "dynamics_residual_max": {v: float(np.max(self.dynamics[v].residual)) for v in VARIANTS},
+            "base_residuals": {v: _residual_summary(self.dynamics[v]) for v in VARIANTS},
+            "checks": dict(self.checks),
             "timings_s": dict(self.timings),
         }
         if self.residual is not None:
@@ -132,11 +158,27 @@ class SagittalResult:
         return out
 
 
-def _extensors(side: str) -> dict[str, float]:
-    """Winter's support moment from the data-convention (CCW +) columns: hip and ankle
-    extensors are clockwise, the knee's counter-clockwise."""
-    return {f"residual_moment/thigh_{side}/z": -1.0, f"reaction_moment/knee_{side}/z": 1.0,
-            f"reaction_moment/ankle_{side}/z": -1.0}  # fmt: skip
+def _residual_summary(res) -> dict:
+    """Peak and RMS of the base residual force (N) and moment (N·m), per lab axis."""
+    f, m = np.asarray(res.base_force), np.asarray(res.base_moment)
+    return {
+        "force_peak_n": np.max(np.abs(f), axis=0), "force_rms_n": np.sqrt(np.mean(f**2, axis=0)),
+        "moment_peak_nm": np.max(np.abs(m), axis=0), "moment_rms_nm": np.sqrt(np.mean(m**2, axis=0)),
+    }  # fmt: skip
+
+
+def _sagittal_joints(side: str) -> dict[str, tuple[str, float]]:
+    """Columns of the sagittal model's joints in the data convention (CCW +): hip and ankle
+    extensors are clockwise, the knee's counter-clockwise (Winter's support moment)."""
+    return {"hip": (f"residual_moment/thigh_{side}/z", -1.0), "knee": (f"reaction_moment/knee_{side}/z", 1.0),
+            "ankle": (f"reaction_moment/ankle_{side}/z", -1.0)}  # fmt: skip
+
+
+def _whole_body_joints(side: str) -> dict[str, tuple[str, float]]:
+    """The whole-body model's hip and knee flexion and ankle dorsiflexion drivers: each moment
+    is positive in flexion (dorsiflexion), so extensors are negative."""
+    return {"hip": (f"hip_{side}_flexion", -1.0), "knee": (f"knee_{side}_flexion", -1.0),
+            "ankle": (f"ankle_{side}_dorsiflexion", -1.0)}  # fmt: skip
 
 
 def _body_inertia(topology, segments: Mapping[str, Mapping[str, float]]) -> BodyInertia:
@@ -177,7 +219,19 @@ def _plate(forces) -> tuple[np.ndarray, np.ndarray]:
     return f, m
 
 
-def _timed(timings: dict, stage: str, fn, *args, **kwargs):
+def _marker_cutoff(x, fs: float, cutoff, search_range):
+    """The markers' cut-off (Hz) and the `ResidualAnalysis` behind it (``None`` if given)."""
+    if cutoff != "residual":
+        return float(cutoff), None
+    top = SEARCH_RANGES[search_range][1] if isinstance(search_range, str) else search_range[1]
+    noise = (top + 1.0, fs / 4) if 2.0 * top >= fs / 4 else None  # 16–25 Hz at 100 Hz; 9–15 Hz at 60 Hz
+    analysis = residual_analysis(x, fs, search_range=search_range, noise_region=noise)
+    return _same_cutoff(analysis), analysis
+
+
+def _timed(timings: dict, stage: str, progress, fn, *args, **kwargs):
+    if progress is not None:
+        progress(stage)
     start = time.perf_counter()
     out = jax.block_until_ready(fn(*args, **kwargs))
     timings[stage] = time.perf_counter() - start
@@ -188,6 +242,25 @@ def _spline_derivatives(kin: Kinematics) -> Kinematics:
     """Consistent positions, velocities and accelerations from cubic splines through them."""
     s = fit_spline(kin.t, kin.q)
     return Kinematics(kin.topology, kin.t, kin.q, s(kin.t, 1), s(kin.t, 2))
+
+
+def _kinematics_and_dynamics(topology, points, t, inertia_of, loads_of, timings, progress):
+    """Steps 2–3 of the module docstring for every variant: calibrate, project, differentiate,
+    then the multipliers. `inertia_of(model)` and `loads_of(model)` build what depends on the
+    calibrated model. **Returns:** ``(model, inertia, kinematics, variants, dynamics)``."""
+    model = _timed(timings, "calibrate", progress, calibrate, topology, points, t)
+    kin = _timed(timings, "consistent_kinematics", progress, consistent_kinematics, model, points, t)
+    variants = {
+        "consistent": kin,
+        "nonconsistent": _timed(timings, "spline_kinematics", progress, spline_kinematics, topology, points, t),
+        "mixed": _timed(timings, "mixed_kinematics", progress, _spline_derivatives, kin),
+    }
+    inertia, loads = inertia_of(model), loads_of(model)
+    dynamics = {
+        v: _timed(timings, f"inverse_dynamics_{v}", progress, inverse_dynamics, model, inertia, k, loads)
+        for v, k in variants.items()
+    }
+    return model, inertia, kin, variants, dynamics
 
 
 def analyze_sagittal(
@@ -202,7 +275,8 @@ def analyze_sagittal(
     cutoff: str | float = "residual",
     same_cutoff: bool = True,
     search_range: str | tuple[float, float] = (2.0, 15.0),
-) -> SagittalResult:
+    progress=None,
+) -> Result:
     """Filtered markers and ground reaction → consistent kinematics → inverse dynamics.
 
     **Arguments:**
@@ -223,8 +297,9 @@ def analyze_sagittal(
     - `search_range`: band (Hz) for the markers' residual analysis. The default 2–15 Hz is
       for running: heel strike puts content above the paper's 8 Hz into the distal markers
       (see `tests/test_signal_isb.py`); pass ``"markers"`` for the paper's 2–8 Hz.
+    - `progress`: called with each stage's name as it starts (e.g. `print`), or ``None``.
 
-    **Returns:** a `SagittalResult`.
+    **Returns:** a `Result`.
     """
     timings: dict[str, float] = {}
     t = np.asarray(t, dtype=np.float64)
@@ -238,15 +313,7 @@ def analyze_sagittal(
     # 1. Filter: markers (cut-off by residual analysis), then the plate at the same cut-off.
     start = time.perf_counter()
     planar = raw[:, :, :2]
-    analysis = None
-    if cutoff == "residual":
-        noise = None
-        if not isinstance(search_range, str) and 2.0 * search_range[1] >= fs / 4:
-            noise = (search_range[1] + 1.0, fs / 4)  # 16–25 Hz at 100 Hz, as tests/test_signal_isb.py
-        analysis = residual_analysis(planar, fs, search_range=search_range, noise_region=noise)
-        fc = _same_cutoff(analysis)
-    else:
-        fc = float(cutoff)
+    fc, analysis = _marker_cutoff(planar, fs, cutoff, search_range)
     filtered = raw.copy()
     filtered[:, :, :2] = butterworth_lowpass(planar, fs, fc)
     force, moment = _plate(forces)
@@ -259,120 +326,182 @@ def analyze_sagittal(
     points_f = {n: filtered[:, i] for i, n in enumerate(names)}
     timings["filter"] = time.perf_counter() - start
 
-    # 2. Consistent kinematics (and the two comparison variants).
-    model = _timed(timings, "calibrate", calibrate, topology, points_f, t)
-    kin = _timed(timings, "consistent_kinematics", consistent_kinematics, model, points_f, t)
-    variants = {
-        "consistent": kin,
-        "nonconsistent": _timed(timings, "spline_kinematics", spline_kinematics, topology, points_f, t),
-        "mixed": _timed(timings, "mixed_kinematics", _spline_derivatives, kin),
-    }
-
-    # 3. Inverse dynamics: gravity and the ground reaction (force at the origin + its moment).
-    inertia = _body_inertia(topology, segments)
+    # 2–3. Consistent kinematics (and the two comparison variants), then inverse dynamics with
+    # gravity and the ground reaction (force at the origin + its moment).
     origin = np.zeros_like(force)
-    loads = make_loads(topology, {"ground": Load(f"foot_{side}", force=force, point=origin, moment=moment)})
-    dynamics = {
-        v: _timed(timings, f"inverse_dynamics_{v}", inverse_dynamics, model, inertia, k, loads)
-        for v, k in variants.items()
+    ground = make_loads(topology, {"ground": Load(f"foot_{side}", force=force, point=origin, moment=moment)})
+    model, inertia, kin, variants, dynamics = _kinematics_and_dynamics(
+        topology, points_f, t, lambda _: _body_inertia(topology, segments), lambda _: ground, timings, progress)
+    subject = {"model": "sagittal", "side": side}
+    return Result(t, fc, fc_plate, analysis, points_f, {side: (force, moment)}, model, inertia, kin, variants,
+                  dynamics, {side: _sagittal_joints(side)}, subject, timings=timings)  # fmt: skip
+
+
+def facing_axis(points: Mapping[str, np.ndarray], up: str) -> str:
+    """The signed horizontal lab axis (``"+x"``, ``"-y"``, …) nearest to where the feet point:
+    the mean heel → toe direction of both feet over the trial (overground or treadmill alike)."""
+    d = sum(np.nanmean(points[f"toe_{s}"] - points[f"heel_{s}"], axis=0) for s in "rl")
+    d[np.argmax(np.abs(axis_vector(up)))] = 0.0
+    k = int(np.argmax(np.abs(d)))
+    return ("+" if d[k] >= 0 else "-") + "xyz"[k]
+
+
+def _prepare(trial: MarkerTrial, needed, max_gap: int):
+    """The frames where every `needed` marker is seen (first to last), short gaps filled.
+    **Returns:** ``(trial, first frame kept, frames dropped)``."""
+    cols = [trial.index(n) for n in needed]
+    seen = np.isfinite(trial.positions[:, cols]).all(axis=2).all(axis=1)
+    if not seen.any():
+        raise MissingDataError(
+            f"{trial.source}: no frame shows all the {len(cols)} markers the marker map needs at once; "
+            "check the marker names against the map"
+        )
+    first, last = np.flatnonzero(seen)[[0, -1]]
+    positions = trial.positions[first : last + 1]
+    t = trial.t[first : last + 1]
+    filled, _ = fill_gaps(positions[:, cols], t, max_gap=max_gap, names=list(needed))
+    positions = positions.copy()
+    positions[:, cols] = filled
+    return replace(trial, positions=positions, t=t), int(first), len(trial.t) - len(t)
+
+
+def _segment_lengths(points: Mapping[str, np.ndarray]) -> dict[str, float]:
+    """Trial-average length (m) of each whole-body segment (`SEGMENTS` endpoints)."""
+    out = {}
+    for seg, (_, _, a, b) in WB_SEGMENTS.items():
+        pa = np.mean([points[n] for n in a], axis=0)
+        pb = np.mean([points[n] for n in b], axis=0)
+        out[seg] = float(np.mean(np.linalg.norm(pb - pa, axis=1)))
+    return out
+
+
+def _subject_segments(segments, lengths: Mapping[str, float]) -> dict:
+    """`segments` overrides (TOML path, mapping or ``None``) with the measured `lengths` for
+    every segment whose length the user did not give."""
+    given = {} if segments is None else load_overrides(segments, WB_SEGMENTS)
+    table: dict[str, dict] = {seg: {"length": L} for seg, L in lengths.items()}
+    for seg, o in given.items():
+        table[seg] |= {k: v for k, v in vars(o).items() if v is not None}
+    return {"segments": {seg: {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+                         for seg, d in table.items()}}  # fmt: skip
+
+
+def analyze_trial(
+    trial: MarkerTrial,
+    plates: Sequence[GroundReactions],
+    *,
+    marker_map: MarkerMap,
+    mass: float,
+    height: float,
+    static: MarkerTrial | None = None,
+    segments=None,
+    cutoff: str | float = "residual",
+    same_cutoff: bool = True,
+    search_range: str | tuple[float, float] = "markers",
+    max_gap: float = 0.2,
+    progress=None,
+) -> Result:
+    """A lab trial through the whole-body model: markers and force plates → joint moments.
+
+    **Arguments:**
+    - `trial`: the movement trial's markers (`gaitjax.io`); `plates`: each plate's reactions
+      at its own rate, in the same lab axes (``[p.reactions for p in c3d.plates]``, or the
+      per-foot reactions of a ``.mot``).
+    - `marker_map`: markers → the model's 25 points (`gaitjax.landmarks`); `static`: the
+      standing trial the map's clusters are calibrated on.
+    - `mass` (kg), `height` (m): the subject; `segments`: measured segment properties (TOML
+      path or mapping, `gaitjax.models.anthropometry`) replacing de Leva's. Segment lengths
+      not given are the trial averages of the anatomical points.
+    - `cutoff`, `same_cutoff`, `search_range`: as in `analyze_sagittal`; the default search
+      range is the paper's 2–8 Hz for walking.
+    - `max_gap`: longest marker gap (s) filled by spline; the trial is first trimmed to the
+      frames from the first to the last in which every marker the map needs is seen.
+    - `progress`: called with each stage's name as it starts, or ``None``.
+
+    **Returns:** a `Result` for both sides (``"r"``, ``"l"``), in the model's lab axes: y up,
+    x the horizontal file axis the feet point along (`facing_axis`), z to the right.
+    """
+    timings: dict[str, float] = {}
+    if progress is not None:
+        progress("condition markers")
+    start = time.perf_counter()
+    lab, first, dropped = _prepare(trial, marker_map.markers(), max(1, int(round(max_gap * trial.rate))))
+    t, fs = lab.t, lab.rate
+    cols = [lab.index(n) for n in marker_map.markers()]
+    fc, analysis = _marker_cutoff(lab.positions[:, cols], fs, cutoff, search_range)
+    positions = lab.positions.copy()
+    positions[:, cols] = butterworth_lowpass(positions[:, cols], fs, fc)
+    lab = replace(lab, positions=positions)
+    timings["filter"] = time.perf_counter() - start
+
+    # Anatomical points in the file's axes, then everything into the model's (y up, facing +x).
+    if progress is not None:
+        progress("anatomical points")
+    start = time.perf_counter()
+    topology = whole_body_topology()
+    landmarks = anatomical_points(marker_map, lab, static=static, names=topology.point_names)
+    forward = facing_axis(landmarks.points, lab.up)
+    R = lab_rotation(lab.up, forward, "y")
+    landmarks = replace(landmarks, points={n: p @ R.T for n, p in landmarks.points.items()})
+    points = landmarks.points
+    plates = [p.to_lab("y", forward) for p in plates]
+    timings["anatomical_points"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    plate_rate = min(p.rate for p in plates)
+    fc_plate = fc if same_cutoff else plate_rate / 4
+    at_frames = [resample_reactions(p, t, cutoff=fc_plate, what=lab.source) for p in plates]
+    feet = {side: np.stack([points[f"{n}_{s}"] for n in ("heel", "toe", "ankle")], axis=1)
+            for side, s in (("right", "r"), ("left", "l"))}  # fmt: skip
+    reactions = assign_plates(at_frames, feet)
+    ground = {s: (reactions[side].force, reactions[side].moment()) for side, s in (("right", "r"), ("left", "l"))}
+    lengths = _segment_lengths(points)
+    wb = whole_body(height, mass, _subject_segments(segments, lengths))
+    origin = np.zeros((len(t), 3))
+    loads = make_loads(topology, {f"ground_{s}": Load(f"foot_{s}", force=f, point=origin, moment=m)
+                                  for s, (f, m) in ground.items()})  # fmt: skip
+    timings["ground_reactions"] = time.perf_counter() - start
+
+    model, inertia, kin, variants, dynamics = _kinematics_and_dynamics(
+        topology, points, t, lambda _: wb.inertia, lambda _: loads, timings, progress)
+    theta = np.asarray(jax.vmap(lambda q: driver_values(model, q))(kin.q))
+    subject = {
+        "model": "whole-body", "markers": lab.source, "static": static.source if static is not None else None,
+        "forces": sorted({p.source for p in plates}), "marker_map": marker_map.source, "mass_kg": float(mass),
+        "height_m": float(height), "facing_axis_in_file": forward, "frames_used": [first, first + len(t) - 1],
+        "frames_dropped": dropped, "segment_lengths_m": lengths,
+    }  # fmt: skip
+    result = Result(t, fc, fc_plate, analysis, points, ground, model, inertia, kin, variants, dynamics,
+                    {s: _whole_body_joints(s) for s in "rl"}, subject, landmarks=landmarks,
+                    angles=wb.anatomical(theta), timings=timings)  # fmt: skip
+    return replace(result, checks=_lab_checks(result, reactions, mass))
+
+
+def _lab_checks(result: Result, reactions, mass: float) -> dict:
+    """Quality numbers of a lab trial: joint centres of the consistent kinematics against their
+    marker estimates, clusters' rigidity, segment lengths against the static trial, plates,
+    the plantarflexor peak and the vertical base residual."""
+    k, lm = result.kinematics, result.landmarks
+    dist = {n: np.linalg.norm(np.asarray(k.point(n)) - lm.points[n], axis=1) for n in lm.points}
+    checks = {
+        "consistent_vs_estimated_point_mm": {
+            n: {"rms": float(1e3 * np.sqrt(np.mean(d**2))), "max": float(1e3 * d.max())} for n, d in dist.items()
+        },
+        "cluster_fit_rms_max_mm": {n: float(1e3 * r.max()) for n, r in lm.cluster_rms.items()},
+        "plates": [{"plate": c.plate, "foot": c.side, "t_start": c.t_start, "t_end": c.t_end}
+                   for c in reactions.contacts],  # fmt: skip
+        "plates_untouched": list(reactions.untouched),
     }
-    return SagittalResult(t, side, fc, fc_plate, analysis, points_f, force, moment, model, inertia, kin,
-                          variants, dynamics, timings)  # fmt: skip
-
-
-# ---------------------------------------------------------------------- files and plots
-def _table(columns: dict[str, tuple[np.ndarray, str | None]]):
-    from .io.trial import Table
-
-    names = tuple(columns)
-    return Table(names, tuple(u for _, u in columns.values()),
-                 np.column_stack([np.asarray(v, dtype=np.float64) for v, _ in columns.values()]))  # fmt: skip
-
-
-def _moments_table(result: SagittalResult, variant: str):
-    res = result.dynamics[variant]
-    cols = {"time": (result.t, "s")}
-    for d in res.topology.drivers:
-        if d.kind != "position":
-            cols[d.name] = (res.column(d.name), "N·m")
-    cols[f"support_{result.side}"] = (result.joint_moments(variant)["support"], "N·m")
-    return _table(cols)
-
-
-def write_outputs(result: SagittalResult, out, *, truth: dict[str, np.ndarray] | None = None) -> list[str]:
-    """Write the CSV tables, `summary.json` and the PNG plots of `result` into directory `out`.
-
-    `truth`: optional ``hip``/``knee``/``ankle`` `(T,)` moments (data convention) to draw too.
-    **Returns:** the paths written."""
-    from .io import write_csv, write_json_summary
-
-    os.makedirs(out, exist_ok=True)
-    paths = []
-
-    def path(name):
-        paths.append(os.path.join(out, name))
-        return paths[-1]
-
-    write_csv(path("moments.csv"), _moments_table(result, "consistent"))
-    write_csv(path("moments_nonconsistent.csv"), _moments_table(result, "nonconsistent"))
-    write_csv(path("moments_consistent_positions.csv"), _moments_table(result, "mixed"))
-    res = result.dynamics["consistent"]
-    cols = {"time": (result.t, "s")}
-    for key, col in res.labels():
-        if col.quantity != "moment":
-            cols[key.replace("/", "_")] = (res.column(key), col.unit)
-    write_csv(path("reactions.csv"), _table(cols))
-    k = result.kinematics
-    write_csv(path("residuals.csv"), _table({
-        "time": (result.t, "s"), "phi_max_measured": (k.phi_initial, None), "phi_max_consistent": (k.phi_max, None),
-        "iterations": (k.iterations, None), "converged": (k.converged, None),
-        **{f"dynamics_residual_{v}": (result.dynamics[v].residual, None) for v in VARIANTS},
-    }))  # fmt: skip
-    cols = {"time": (result.t, "s")}
-    q = np.asarray(k.q)
-    for name in k.topology.point_names:
-        for ax, c in zip("xyz", np.asarray(k.point(name)).T, strict=True):
-            cols[f"{name}_{ax}"] = (c, "m")
-    theta = np.asarray(jax.vmap(lambda qi: driver_values(result.model, qi))(jnp.asarray(q)))
-    for i, d in enumerate(k.topology.drivers):
-        cols[d.name] = (theta[:, i], "m" if d.kind == "position" else "rad")
-    write_csv(path("kinematics.csv"), _table(cols))
-    write_json_summary(path("summary.json"), result.summary())
-    _plots(result, path("moments.png"), path("constraints.png"), truth)
-    return paths
-
-
-def _plots(result: SagittalResult, moments_png: str, constraints_png: str, truth) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
-    m = {v: result.joint_moments(v) for v in VARIANTS}
-    for ax, joint in zip(axes.ravel(), ("hip", "knee", "ankle", "support"), strict=True):
-        ax.plot(result.t, m["consistent"][joint], label="consistent")
-        ax.plot(result.t, m["nonconsistent"][joint], "--", label="non-consistent")
-        ax.plot(result.t, m["mixed"][joint], ":", label="consistent positions")
-        if truth is not None and joint in truth:
-            ax.plot(result.t, truth[joint], "k", lw=0.8, label="true")
-        ax.set_title(f"{joint} moment" + (" (extensors +)" if joint == "support" else " (CCW +)"))
-        ax.set_ylabel("N·m")
-    for ax in axes[1]:
-        ax.set_xlabel("time (s)")
-    axes[0, 0].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(moments_png, dpi=100)
-    plt.close(fig)
-
-    k = result.kinematics
-    fig, ax = plt.subplots(figsize=(7, 4))
-    tiny = 1e-18  # an exactly satisfied Φ is drawn at the floor of the log axis
-    ax.semilogy(result.t, np.maximum(np.asarray(k.phi_initial), tiny), label="measured (before projection)")
-    ax.semilogy(result.t, np.maximum(np.asarray(k.phi_max), tiny), label="consistent (after projection)")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("max |Φ|")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(constraints_png, dpi=100)
-    plt.close(fig)
+    if lm.static_points:
+        sp = lm.static_points
+        checks["segment_length_trial_minus_static_mm"] = {
+            seg: float(1e3 * (L - np.linalg.norm(np.mean([sp[n] for n in b], 0) - np.mean([sp[n] for n in a], 0))))
+            for seg, (_, _, a, b) in WB_SEGMENTS.items() for L in [result.subject["segment_lengths_m"][seg]]
+            if all(n in sp for n in a + b)
+        }  # fmt: skip
+    m = {s: result.joint_moments("consistent", s) for s in result.sides}
+    checks["peak_plantarflexor_moment_nm_per_kg"] = {s: float(np.max(-m[s]["ankle"]) / mass) for s in m}
+    fy = np.asarray(result.dynamics["consistent"].base_force)[:, 1]
+    checks["vertical_residual_force"] = {"peak_n": float(np.max(np.abs(fy))), "rms_n": float(np.sqrt(np.mean(fy**2))),
+                                         "peak_body_weight": float(np.max(np.abs(fy)) / (9.81 * mass))}  # fmt: skip
+    return checks

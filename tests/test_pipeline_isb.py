@@ -98,7 +98,7 @@ def test_pipeline_stages(lab):
     assert s["convergence"]["all_converged"]
     assert max(s["dynamics_residual_max"].values()) < 1e-9
     # The plate was filtered at its own rate and then resampled: its impulse is kept.
-    fy = result.force[:, 1]
+    fy = result.ground["r"][0][:, 1]
     assert np.trapezoid(fy, t) == pytest.approx(np.trapezoid(data.force[:, 1], data.t), rel=0.02)
 
 

@@ -1,6 +1,7 @@
 """Bundled example data (with attribution in each folder) and their loaders."""
 
 from .isb import isb_running
-from .lab import C3D_TRIALS, LabTrial, c3d_walking, opensim_walking
+from .lab import C3D_TRIALS, LabTrial, WalkingExample, c3d_walking, opensim_walking, walking_example
 
-__all__ = ["C3D_TRIALS", "LabTrial", "c3d_walking", "isb_running", "opensim_walking"]
+__all__ = ["C3D_TRIALS", "LabTrial", "WalkingExample", "c3d_walking", "isb_running", "opensim_walking",
+           "walking_example"]  # fmt: skip

@@ -10,12 +10,13 @@ from contextlib import ExitStack
 from dataclasses import dataclass
 from importlib import resources
 
-from ..io import FootReactions, MarkerTrial, foot_reactions, read_c3d, read_grf_mot, read_trc
+from ..io import FootReactions, GroundReactions, MarkerTrial, foot_reactions, read_c3d, read_grf_mot, read_trc
 
-__all__ = ["C3D_TRIALS", "LabTrial", "c3d_walking", "opensim_walking"]
+__all__ = ["C3D_TRIALS", "LabTrial", "WalkingExample", "c3d_walking", "opensim_walking", "walking_example"]
 
 C3D_TRIALS = ("gait-raw", "BMC_Gait")
 OPENSIM_MASS = 72.6  # kg, subject01 of the OpenSim Gait2354 example
+OPENSIM_HEIGHT = 1.80  # m: the static trial's head-top marker stands at 1.815 m, less the marker
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,3 +58,28 @@ def c3d_walking(name: str = "gait-raw") -> LabTrial:
         return LabTrial(trial.markers, foot_reactions(trial.markers, [p.reactions for p in trial.plates]))
 
     return _load("c3d", load, f"{name}.c3d")
+
+
+@dataclass(frozen=True, eq=False)
+class WalkingExample:
+    """The inputs of `gaitjax analyze --example walking`: the movement trial's `markers`, the
+    per-foot reactions of its `.mot` as `plates` (at 600 Hz), the `static` trial, the subject's
+    `mass` (kg) and `height` (m), and the bundled `marker_map`'s name."""
+
+    markers: MarkerTrial
+    plates: list[GroundReactions]
+    static: MarkerTrial
+    mass: float
+    height: float
+    marker_map: str = "opensim-gait2354"
+
+
+def walking_example() -> WalkingExample:
+    """OpenSim subject01: walk1 (41 markers, 60 Hz), its ground reactions and its static trial."""
+
+    def load(trc, mot, xml, static):
+        plates = list(read_grf_mot(mot, xml).values())
+        return WalkingExample(read_trc(trc), plates, read_trc(static), OPENSIM_MASS, OPENSIM_HEIGHT)
+
+    return _load("opensim_subject01", load, "subject01_walk1.trc", "subject01_walk1_grf.mot",
+                 "subject01_walk1_grf.xml", "subject01_static.trc")  # fmt: skip

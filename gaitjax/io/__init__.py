@@ -24,7 +24,7 @@ from .plates import (
     foot_reactions,
     resample_reactions,
 )
-from .tables import read_csv, read_csv_markers, write_csv, write_json_summary
+from .tables import read_csv, read_csv_markers, read_csv_reactions, write_csv, write_json_summary
 from .trc import read_trc
 from .trial import GroundReactions, MarkerTrial, Table, lab_rotation, reactions_from_wrench
 
@@ -53,6 +53,7 @@ __all__ = [
     "read_c3d",
     "read_csv",
     "read_csv_markers",
+    "read_csv_reactions",
     "read_grf_mot",
     "read_sto",
     "read_trc",

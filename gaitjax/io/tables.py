@@ -17,10 +17,10 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .errors import DataFileError, TimeBaseError
-from .trial import MarkerTrial, Table, length_scale
+from .errors import DataFileError, TimeBaseError, UnitsError
+from .trial import GroundReactions, MarkerTrial, Table, axis_vector, length_scale, reactions_from_wrench
 
-__all__ = ["read_csv", "read_csv_markers", "write_csv", "write_json_summary"]
+__all__ = ["read_csv", "read_csv_markers", "read_csv_reactions", "write_csv", "write_json_summary"]
 
 _HEAD = re.compile(r"^\s*(?P<name>.*?)\s*(\[(?P<unit>[^\]]*)\])?\s*$")
 
@@ -87,6 +87,44 @@ def read_csv_markers(path, *, units: str | None = None, up: str = "+y") -> Marke
     rate = float((t.size - 1) / (t[-1] - t[0]))
     positions = table.values[:, cols].reshape(t.size, len(markers), 3) * scale
     return MarkerTrial(tuple(markers), positions, t, rate, source, up.lower(), unit or units)
+
+
+def read_csv_reactions(path, *, up: str = "+y", threshold: float = 20.0) -> list[GroundReactions]:
+    """Ground reactions from a CSV as `GroundReactions.to_table` writes it: a `time [s]` column
+    and, per plate or foot `<name>`, `<name>_force_x..z [N]`, `<name>_cop_x..z [m]` (empty or
+    NaN outside contact) and `<name>_free_moment_x..z [N.m]`. The floor is at the lowest centre
+    of pressure along `up`; frames below `threshold` N of vertical force are out of contact."""
+    table = read_csv(path)
+    source = table.source
+    if "time" not in table.names:
+        raise DataFileError(f"{source}: needs a 'time [s]' column.")
+    t = table.column("time")
+    if t.size < 2 or np.any(np.diff(t) <= 0):
+        raise TimeBaseError(f"{source}: the time column does not increase.")
+    names = list(dict.fromkeys(n[: -len("_force_x")] for n in table.names if n.endswith("_force_x")))
+    if not names:
+        raise DataFileError(f"{source}: no '<name>_force_x' columns; see GroundReactions.to_table for the layout.")
+    expected = {"force": "N", "cop": "m", "free_moment": "N.m"}
+    u = axis_vector(up)
+    out = []
+    for name in names:
+        parts = {}
+        for what, unit in expected.items():
+            cols = [f"{name}_{what}_{c}" for c in "xyz"]
+            missing = [c for c in cols if c not in table.names]
+            if missing:
+                raise DataFileError(f"{source}: plate {name!r} lacks column(s) {missing}.")
+            units = {table.units[table.names.index(c)] for c in cols}
+            if units - {unit, unit.replace(".", "·")}:
+                raise UnitsError(f"{source}: {name} {what} columns are in {sorted(map(str, units))}; expected [{unit}]")
+            parts[what] = np.column_stack([table.column(c) for c in cols])
+        force, cop = parts["force"], parts["cop"]
+        floor = float(np.nanmin(cop @ u)) if np.isfinite(cop).any() else 0.0
+        moment = np.cross(np.nan_to_num(cop), force) + np.nan_to_num(parts["free_moment"])
+        rate = float((t.size - 1) / (t[-1] - t[0]))
+        out.append(reactions_from_wrench(name, t, force, moment, up=up, floor=floor, threshold=threshold,
+                                         source=source, rate=rate))  # fmt: skip
+    return out
 
 
 def _plain(x):

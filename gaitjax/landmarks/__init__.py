@@ -1,0 +1,23 @@
+"""Lab markers → a model's anatomical points: marker maps (TOML), hip-centre regressions, and
+segment clusters calibrated on a static trial. NumPy, at the edge of the core like `gaitjax.io`.
+"""
+
+from .centres import HIP_METHODS, Cluster, calibrate_cluster, hip_centre, pelvis_frame
+from .markermap import BUILTIN_MAPS, MarkerMap, MarkerMapError, PointRule, builtin_map, load_marker_map
+from .points import Landmarks, anatomical_points
+
+__all__ = [
+    "BUILTIN_MAPS",
+    "HIP_METHODS",
+    "Cluster",
+    "Landmarks",
+    "MarkerMap",
+    "MarkerMapError",
+    "PointRule",
+    "anatomical_points",
+    "builtin_map",
+    "calibrate_cluster",
+    "hip_centre",
+    "load_marker_map",
+    "pelvis_frame",
+]

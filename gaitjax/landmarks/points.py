@@ -1,0 +1,160 @@
+"""Anatomical points of a trial from its markers by a `MarkerMap`.
+
+```python
+lm = anatomical_points(marker_map, trial, static=static_trial, names=topology.point_names)
+lm.points["knee_r"]        # (T, 3) m, in the trial's axes
+lm.calibration["knee_r"]   # (3,) its static-trial position; lm.cluster_rms["knee_r"] (T,)
+```
+
+The static trial is averaged over its frames first (a subject standing still), then every
+point needed there is evaluated once; clusters are calibrated on that average.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..io.errors import MarkerError
+from ..io.trial import MarkerTrial
+from .centres import Cluster, calibrate_cluster, hip_centre
+from .markermap import MarkerMap, MarkerMapError, PointRule
+
+__all__ = ["Landmarks", "anatomical_points"]
+
+
+@dataclass(frozen=True, eq=False)
+class Landmarks:
+    """Model points found in a trial.
+
+    **Fields:** `points` name → `(T, 3)` m; `calibration` name → `(3,)` static-trial position of
+    every point carried by a cluster (static trial's axes); `clusters` name → `Cluster`;
+    `cluster_rms` name → `(T,)` RMS distance (m) of the cluster markers from their rigid fit;
+    `static_points` name → `(3,)` every point evaluated on the static trial."""
+
+    points: dict[str, np.ndarray]
+    calibration: dict[str, np.ndarray] = field(default_factory=dict)
+    clusters: dict[str, Cluster] = field(default_factory=dict)
+    cluster_rms: dict[str, np.ndarray] = field(default_factory=dict)
+    static_points: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+class _Trial:
+    """Markers of one trial by name, with errors that say which point of which map needs them."""
+
+    def __init__(self, trial: MarkerTrial, positions: np.ndarray, marker_map: MarkerMap, what: str):
+        self.trial, self.positions, self.map, self.what = trial, positions, marker_map, what
+
+    def get(self, names: Sequence[str], point: str) -> np.ndarray:
+        """`(T, len(names), 3)`."""
+        cols = []
+        for n in names:
+            present = [a for a in (n, *self.map.aliases.get(n, ())) if a in self.trial.names]
+            try:
+                cols.append(self.trial.index(present[0] if present else n))
+            except MarkerError as e:
+                raise MarkerError(f"{e} Point {point!r} of {self.map.source} needs it (in the {self.what}).") from None
+        return self.positions[:, cols]
+
+
+def _definition(rule: PointRule, trial: _Trial, point) -> np.ndarray:
+    """A rule's point `(T, 3)` from markers and other points (`point(name)`), ignoring its cluster."""
+    if rule.kind in ("markers", "static"):
+        return trial.get(rule.markers, rule.name).mean(axis=1)
+    if rule.kind == "hip":
+        m = trial.get(rule.markers, rule.name)
+        return hip_centre(rule.method, rule.side, m[:, 0], m[:, 1], m[:, 2:].mean(axis=1))
+    a, b = (_operand(op, trial, point, rule.name) for op in rule.operands)
+    return a + rule.at * (b - a)
+
+
+def _operand(names, trial: _Trial, point, owner: str) -> np.ndarray:
+    parts = [point(n) if n in trial.map.rules else trial.get([n], owner)[:, 0] for n in names]
+    return np.mean(parts, axis=0)
+
+
+def anatomical_points(
+    marker_map: MarkerMap,
+    trial: MarkerTrial,
+    *,
+    static: MarkerTrial | None = None,
+    names: Sequence[str] | None = None,
+) -> Landmarks:
+    """The points `names` (default: every point of the map) of `trial` by `marker_map`.
+
+    **Arguments:**
+    - `marker_map`: a `MarkerMap` (`load_marker_map`).
+    - `trial`: the movement trial; gaps already filled (NaN frames are refused).
+    - `static`: the static (standing) trial, in the same lab axes; required when the map has
+      clusters.
+    - `names`: the model's points; each must be defined by the map.
+
+    **Returns:** `Landmarks`. **Raises:** `MarkerMapError` (a point the model needs is not in the
+    map; a static trial is needed but missing), `MarkerError` (a marker the map names is not in
+    a trial, naming the file, the marker and the point), `ValueError` (NaN frames in a point,
+    naming the point, its markers and the frames; a degenerate cluster).
+    """
+    names = tuple(marker_map.rules) if names is None else tuple(names)
+    undefined = [n for n in names if n not in marker_map.rules]
+    if undefined:
+        raise MarkerMapError(
+            f"{marker_map.source} does not define the model point(s) {', '.join(undefined)}; add them to [points]"
+        )
+    carried = [n for n, r in marker_map.rules.items() if r.cluster]
+    if carried and static is None:
+        raise MarkerMapError(
+            f"{marker_map.source} carries {', '.join(carried)} by marker clusters calibrated on a static "
+            "trial; pass the static trial (--static)"
+        )
+    if static is not None and static.up != trial.up:
+        raise MarkerMapError(f"{static.source} has up axis {static.up} but {trial.source} has {trial.up}")
+
+    still = None
+    if static is not None:
+        mean = np.nanmean(static.positions, axis=0, keepdims=True)
+        still = _Trial(static, mean, marker_map, f"static trial {static.source}")
+    moving = _Trial(trial, trial.positions, marker_map, f"movement trial {trial.source}")
+    static_points: dict[str, np.ndarray] = {}
+    points: dict[str, np.ndarray] = {}
+    clusters: dict[str, Cluster] = {}
+    rms: dict[str, np.ndarray] = {}
+
+    def at_static(n: str) -> np.ndarray:
+        if n not in static_points:
+            static_points[n] = _definition(marker_map.rules[n], still, at_static)
+        return static_points[n]
+
+    def at_trial(n: str) -> np.ndarray:
+        if n not in points:
+            rule = marker_map.rules[n]
+            if rule.cluster:
+                ref = still.get(rule.cluster, n)[0]
+                try:
+                    clusters[n] = calibrate_cluster(rule.cluster, ref[None], at_static(n)[0][None])
+                except ValueError as e:
+                    raise MarkerMapError(f"{marker_map.source}: points.{n}: {e}") from None
+                points[n], rms[n] = clusters[n].track(moving.get(rule.cluster, n))
+            else:
+                points[n] = _definition(rule, moving, at_trial)
+            bad = np.flatnonzero(~np.isfinite(points[n]).all(axis=1))
+            if bad.size:
+                used = rule.cluster or marker_map._definition_markers(rule)
+                raise ValueError(
+                    f"{trial.source}: point {n!r} is undefined at {bad.size} frame(s) "
+                    f"(first {bad[0]}, t = {trial.t[bad[0]]:.3f} s, last {bad[-1]}) because its markers "
+                    f"{', '.join(used)} are missing there; fill the gaps (gaitjax.signal.fill_gaps) or trim the trial"
+                )
+        return points[n]
+
+    out = {n: at_trial(n) for n in names}
+    if still is not None:  # every point also on the static trial, to compare (missing markers: skipped)
+        for n in marker_map.rules:
+            try:
+                at_static(n)
+            except MarkerError:
+                continue
+    calibration = {n: c.point for n, c in clusters.items()}
+    sp = {n: v[0] for n, v in static_points.items()}
+    return Landmarks(out, calibration, clusters, rms, sp)

@@ -1,0 +1,173 @@
+"""Files and plots of a pipeline `Result` (`gaitjax.pipeline`): CSV tables, `summary.json`, PNGs.
+
+```python
+paths = write_outputs(result, "out/")
+```
+
+- `moments.csv`: `time`, one column per driver named as in the model (N·m; N for the base
+  translations; positive tends to increase the coordinate), `support_<side>` (Winter's support
+  moment, extensors +); `moments_nonconsistent.csv`, `moments_consistent_positions.csv`: the
+  same from the two comparison variants.
+- `reactions.csv`: every joint's reaction force and moment (lab axes).
+- `residuals.csv`: base residual force and moment of each variant; max|Φ| before and after the
+  projection; Newton–Raphson iterations.
+- `kinematics.csv`: consistent point coordinates (m) and driver values (rad; the whole-body
+  model's anatomical angles in degrees).
+- `summary.json`: subject, cut-offs, constraint violation, convergence, checks, timings.
+- `moments.png` (per side: hip, knee, ankle and support moments of the three variants, the
+  paper's Figs 10–13), `residuals.png` (base residuals), `constraints.png` (max|Φ|).
+
+matplotlib is imported only here, with the Agg backend.
+"""
+
+from __future__ import annotations
+
+import os
+
+import jax
+import numpy as np
+
+from .io import write_csv, write_json_summary
+from .io.trial import Table
+from .kinematics import driver_values
+from .pipeline import VARIANTS, Result
+
+__all__ = ["write_outputs"]
+
+_LABELS = {"consistent": "consistent", "nonconsistent": "non-consistent", "mixed": "consistent positions"}
+
+
+def _table(columns: dict[str, tuple[np.ndarray, str | None]]) -> Table:
+    names = tuple(columns)
+    return Table(names, tuple(u for _, u in columns.values()),
+                 np.column_stack([np.asarray(v, dtype=np.float64) for v, _ in columns.values()]))  # fmt: skip
+
+
+def _moments_table(result: Result, variant: str) -> Table:
+    res = result.dynamics[variant]
+    cols = {"time": (result.t, "s")}
+    for d in res.topology.drivers:
+        cols[d.name] = (res.column(d.name), "N" if d.kind == "position" else "N·m")
+    for s in result.sides:
+        cols[f"support_{s}"] = (result.joint_moments(variant, s)["support"], "N·m")
+    return _table(cols)
+
+
+def _kinematics_table(result: Result) -> Table:
+    k = result.kinematics
+    cols = {"time": (result.t, "s")}
+    for name in k.topology.point_names:
+        for ax, c in zip("xyz", np.asarray(k.point(name)).T, strict=True):
+            cols[f"{name}_{ax}"] = (c, "m")
+    if result.angles is not None:  # anatomical angles of the whole-body model
+        values, angle_unit = np.asarray(result.angles), "deg"
+        values = np.where([d.kind == "position" for d in k.topology.drivers], values, np.degrees(values))
+    else:
+        values, angle_unit = np.asarray(jax.vmap(lambda q: driver_values(result.model, q))(k.q)), "rad"
+    for i, d in enumerate(k.topology.drivers):
+        cols[d.name] = (values[:, i], "m" if d.kind == "position" else angle_unit)
+    return _table(cols)
+
+
+def write_outputs(result: Result, out, *, truth: dict[str, np.ndarray] | None = None) -> list[str]:
+    """Write every table, `summary.json` and the plots of `result` into directory `out`.
+
+    `truth`: optional ``hip``/``knee``/``ankle`` `(T,)` moments of the first side, drawn too.
+    **Returns:** the paths written."""
+    os.makedirs(out, exist_ok=True)
+    paths: list[str] = []
+
+    def path(name: str) -> str:
+        paths.append(os.path.join(out, name))
+        return paths[-1]
+
+    write_csv(path("moments.csv"), _moments_table(result, "consistent"))
+    write_csv(path("moments_nonconsistent.csv"), _moments_table(result, "nonconsistent"))
+    write_csv(path("moments_consistent_positions.csv"), _moments_table(result, "mixed"))
+    res = result.dynamics["consistent"]
+    cols = {"time": (result.t, "s")}
+    for key, col in res.labels():
+        if col.quantity.startswith("reaction"):
+            cols[key.replace("/", "_")] = (res.column(key), col.unit)
+    write_csv(path("reactions.csv"), _table(cols))
+    k = result.kinematics
+    cols = {"time": (result.t, "s"), "phi_max_measured": (k.phi_initial, None),
+            "phi_max_consistent": (k.phi_max, None), "iterations": (k.iterations, None),
+            "converged": (k.converged, None)}  # fmt: skip
+    for v in VARIANTS:
+        d = result.dynamics[v]
+        for what, arr, unit in (("force", d.base_force, "N"), ("moment", d.base_moment, "N·m")):
+            for i, ax in enumerate("xyz"):
+                cols[f"residual_{what}_{ax}_{v}"] = (np.asarray(arr)[:, i], unit)
+        cols[f"dynamics_residual_{v}"] = (d.residual, None)
+    write_csv(path("residuals.csv"), _table(cols))
+    write_csv(path("kinematics.csv"), _kinematics_table(result))
+    write_json_summary(path("summary.json"), result.summary())
+    _plot_moments(result, path("moments.png"), truth)
+    _plot_residuals(result, path("residuals.png"))
+    _plot_constraints(result, path("constraints.png"))
+    return paths
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _plot_moments(result: Result, png: str, truth) -> None:
+    """The paper's Figs 10–13: hip, knee, ankle and support moments, consistent vs not."""
+    plt = _pyplot()
+    sides = result.sides
+    fig, axes = plt.subplots(len(sides), 4, figsize=(15, 3.4 * len(sides)), sharex=True, squeeze=False)
+    for row, s in zip(axes, sides, strict=True):
+        m = {v: result.joint_moments(v, s) for v in VARIANTS}
+        for ax, joint in zip(row, ("hip", "knee", "ankle", "support"), strict=True):
+            for v, style in zip(VARIANTS, ("-", "--", ":"), strict=True):
+                ax.plot(result.t, m[v][joint], style, label=_LABELS[v])
+            if truth is not None and s == sides[0] and joint in truth:
+                ax.plot(result.t, truth[joint], "k", lw=0.8, label="true")
+            key = result.joints[s].get(joint, ("support",))[0]
+            ax.set_title(f"{joint} ({s})" + (": extensors +" if joint == "support" else f": {key}"), fontsize=9)
+            ax.set_ylabel("N·m")
+    for ax in axes[-1]:
+        ax.set_xlabel("time (s)")
+    axes[0, 0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(png, dpi=90)
+    plt.close(fig)
+
+
+def _plot_residuals(result: Result, png: str) -> None:
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.6), sharex=True)
+    for v, style in zip(VARIANTS, ("-", "--", ":"), strict=True):
+        d = result.dynamics[v]
+        axes[0].plot(result.t, np.linalg.norm(np.asarray(d.base_force), axis=1), style, label=_LABELS[v])
+        axes[1].plot(result.t, np.linalg.norm(np.asarray(d.base_moment), axis=1), style, label=_LABELS[v])
+    axes[0].set_ylabel("|base residual force| (N)")
+    axes[1].set_ylabel("|base residual moment| (N·m)")
+    for ax in axes:
+        ax.set_xlabel("time (s)")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(png, dpi=90)
+    plt.close(fig)
+
+
+def _plot_constraints(result: Result, png: str) -> None:
+    plt = _pyplot()
+    k = result.kinematics
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    tiny = 1e-18  # an exactly satisfied Φ is drawn at the floor of the log axis
+    ax.semilogy(result.t, np.maximum(np.asarray(k.phi_initial), tiny), label="measured (before projection)")
+    ax.semilogy(result.t, np.maximum(np.asarray(k.phi_max), tiny), label="consistent (after projection)")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("max |Φ|")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(png, dpi=90)
+    plt.close(fig)
