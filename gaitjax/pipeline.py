@@ -442,7 +442,8 @@ def analyze_trial(
     landmarks = anatomical_points(marker_map, lab, static=static, names=topology.point_names)
     forward = facing_axis(landmarks.points, lab.up)
     R = lab_rotation(lab.up, forward, "y")
-    landmarks = replace(landmarks, points={n: p @ R.T for n, p in landmarks.points.items()})
+    landmarks = replace(landmarks, points={n: p @ R.T for n, p in landmarks.points.items()},
+                        vectors={n: v @ R.T for n, v in landmarks.vectors.items()})
     points = landmarks.points
     plates = [p.to_lab("y", forward) for p in plates]
     timings["anatomical_points"] = time.perf_counter() - start
@@ -463,7 +464,7 @@ def analyze_trial(
     timings["ground_reactions"] = time.perf_counter() - start
 
     model, inertia, kin, variants, dynamics = _kinematics_and_dynamics(
-        topology, points, t, lambda _: wb.inertia, lambda _: loads, timings, progress)
+        topology, points | landmarks.vectors, t, lambda _: wb.inertia, lambda _: loads, timings, progress)
     theta = np.asarray(jax.vmap(lambda q: driver_values(model, q))(kin.q))
     subject = {
         "model": "whole-body", "markers": lab.source, "static": static.source if static is not None else None,

@@ -23,6 +23,17 @@ shoulder_r = { between = ["clavicle_r", "elbow_r"], at = 0.155 }   # a + at (b �
   evaluated on the static trial only, and the cluster carries it through the movement trial
   (`gaitjax.landmarks.centres.Cluster`). `static` requires a `cluster`.
 
+A `[vectors]` table can give unit vectors of the model directly, each from the centroid of
+`from` to that of `to` (markers or points), optionally carried by a `cluster` like a point:
+
+```toml
+[vectors]
+knee_axis_r = { from = "R.Knee.Lat", to = "R.Knee.Med", cluster = ["R.Thigh.Upper", "R.Thigh.Front", "R.Thigh.Rear"] }
+```
+
+A vector given here replaces the model's recipe for it (`gaitjax.model.builder`); mind its
+sense, which the model's drivers' signs depend on.
+
 An optional top-level `name` describes the marker set, and `up` (``"y"``/``"z"``) and
 `forward` (``"+x"``, ``"-y"``, …) record the lab axes of the set's usual files. An optional
 `[aliases]` table gives other names a lab uses for a marker, tried in order when the trial
@@ -37,7 +48,7 @@ from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 
-__all__ = ["BUILTIN_MAPS", "MarkerMap", "MarkerMapError", "PointRule", "builtin_map", "load_marker_map"]
+__all__ = ["BUILTIN_MAPS", "MarkerMap", "MarkerMapError", "PointRule", "VectorRule", "builtin_map", "load_marker_map"]
 
 #: Bundled maps: name → file in `gaitjax/landmarks/maps/`.
 BUILTIN_MAPS = {
@@ -77,12 +88,24 @@ class PointRule:
 
 
 @dataclass(frozen=True)
+class VectorRule:
+    """A unit vector from the centroid of `start` to that of `end` (names of points of the map
+    or markers), carried by `cluster` markers (or ``()``: evaluated in every trial)."""
+
+    name: str
+    start: Operand
+    end: Operand
+    cluster: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
 class MarkerMap:
     """A parsed marker map. **Fields:** `rules` point name → `PointRule`, in file order;
     `name`, `up`, `forward` (``""`` when the file does not say); `aliases` marker → other
     names; `source` file or ``"<dict>"``."""
 
     rules: dict[str, PointRule]
+    vectors: dict[str, VectorRule] = field(default_factory=dict)
     aliases: dict[str, tuple[str, ...]] = field(default_factory=dict)
     name: str = ""
     up: str = ""
@@ -91,7 +114,7 @@ class MarkerMap:
 
     @property
     def needs_static(self) -> bool:
-        return any(r.needs_static for r in self.rules.values())
+        return any(r.needs_static for r in self.rules.values()) or any(v.cluster for v in self.vectors.values())
 
     def markers(self, static: bool = False) -> tuple[str, ...]:
         """Every marker the movement trial (or, with `static`, the static trial) must hold."""
@@ -103,6 +126,12 @@ class MarkerMap:
                     out |= dict.fromkeys(self._definition_markers(r)) | dict.fromkeys(r.cluster)
             else:
                 out |= dict.fromkeys(r.cluster if on_static else self._definition_markers(r))
+        for v in self.vectors.values():
+            ends = tuple(n for n in v.start + v.end if n not in self.rules)
+            if static and v.cluster:
+                out |= dict.fromkeys(ends + v.cluster)
+            elif not static:
+                out |= dict.fromkeys(v.cluster or ends)
         return tuple(out)
 
     def _definition_markers(self, r: PointRule) -> tuple[str, ...]:
@@ -165,6 +194,15 @@ def _rule(name: str, value, where: str) -> PointRule:
     return PointRule(name, "between", operands=operands, at=float(value["at"]), cluster=cluster)
 
 
+def _vector(name: str, value, where: str) -> VectorRule:
+    if not isinstance(value, Mapping) or not {"from", "to"} <= set(value) or set(value) - {"from", "to", "cluster"}:
+        raise MarkerMapError(f"{where}: expected {{ from = ..., to = ..., cluster = [...] (optional) }}, got {value!r}")
+    cluster = _names(value["cluster"], f"{where}.cluster") if "cluster" in value else ()
+    if cluster and len(set(cluster)) < 3:
+        raise MarkerMapError(f"{where}.cluster: a cluster needs at least 3 distinct markers, got {list(cluster)}")
+    return VectorRule(name, _names(value["from"], f"{where}.from"), _names(value["to"], f"{where}.to"), cluster)
+
+
 def load_marker_map(source: str | Path | Mapping) -> MarkerMap:
     """Parse a marker map from a TOML file, the name of a bundled map (`BUILTIN_MAPS`), or an
     already parsed mapping. Raises `MarkerMapError` naming the entry at fault."""
@@ -187,15 +225,16 @@ def load_marker_map(source: str | Path | Mapping) -> MarkerMap:
     points = data.get("points")
     if not isinstance(points, Mapping) or not points:
         raise MarkerMapError(f"{where}: no [points] table (model point = marker or [markers])")
-    unknown = sorted(set(data) - {"points", "aliases", "name", "up", "forward"})
+    unknown = sorted(set(data) - {"points", "vectors", "aliases", "name", "up", "forward"})
     if unknown:
-        allowed = "points, aliases, name, up, forward"
+        allowed = "points, vectors, aliases, name, up, forward"
         raise MarkerMapError(f"{where}: unknown top-level key(s) {unknown}; allowed: {allowed}")
     rules = {n: _rule(n, v, f"{where}: points.{n}") for n, v in points.items()}
     _check_order(rules, where)
     aliases = {k: _names(v, f"{where}: aliases.{k}") for k, v in data.get("aliases", {}).items()}
     up, forward = str(data.get("up", "")), str(data.get("forward", ""))
-    return MarkerMap(rules, aliases, str(data.get("name", "")), up, forward, where)
+    vectors = {n: _vector(n, v, f"{where}: vectors.{n}") for n, v in data.get("vectors", {}).items()}
+    return MarkerMap(rules, vectors, aliases, str(data.get("name", "")), up, forward, where)
 
 
 def builtin_map(name: str) -> MarkerMap:

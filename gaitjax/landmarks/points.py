@@ -19,7 +19,7 @@ import numpy as np
 
 from ..io.errors import MarkerError
 from ..io.trial import MarkerTrial
-from .centres import Cluster, calibrate_cluster, hip_centre
+from .centres import Cluster, _rigid, calibrate_cluster, hip_centre
 from .markermap import MarkerMap, MarkerMapError, PointRule
 
 __all__ = ["Landmarks", "anatomical_points"]
@@ -35,6 +35,7 @@ class Landmarks:
     `static_points` name → `(3,)` every point evaluated on the static trial."""
 
     points: dict[str, np.ndarray]
+    vectors: dict[str, np.ndarray] = field(default_factory=dict)
     calibration: dict[str, np.ndarray] = field(default_factory=dict)
     clusters: dict[str, Cluster] = field(default_factory=dict)
     cluster_rms: dict[str, np.ndarray] = field(default_factory=dict)
@@ -149,6 +150,19 @@ def anatomical_points(
         return points[n]
 
     out = {n: at_trial(n) for n in names}
+    vectors = {}
+    for n, v in marker_map.vectors.items():
+        if v.cluster:
+            ends = [_operand(op, still, at_static, n)[0] for op in (v.start, v.end)]
+            try:
+                c = calibrate_cluster(v.cluster, still.get(v.cluster, n), ends[0][None])
+            except ValueError as e:
+                raise MarkerMapError(f"{marker_map.source}: vectors.{n}: {e}") from None
+            R, _ = _rigid(c.reference, moving.get(v.cluster, n))
+            d = np.einsum("tij,j->ti", R, ends[1] - ends[0])
+        else:
+            d = _operand(v.end, moving, at_trial, n) - _operand(v.start, moving, at_trial, n)
+        vectors[n] = d / np.linalg.norm(d, axis=1, keepdims=True)
     if still is not None:  # every point also on the static trial, to compare (missing markers: skipped)
         for n in marker_map.rules:
             try:
@@ -157,4 +171,4 @@ def anatomical_points(
                 continue
     calibration = {n: c.point for n, c in clusters.items()}
     sp = {n: v[0] for n, v in static_points.items()}
-    return Landmarks(out, calibration, clusters, rms, sp)
+    return Landmarks(out, vectors, calibration, clusters, rms, sp)

@@ -1,0 +1,97 @@
+"""The main job end to end: `gaitjax analyze --example walking` (OpenSim subject01 walk1
+through the 33-body model), run once, its files and the issue's checks.
+
+Independent truth here is anatomical and physical: the static trial's epicondyle and
+malleolus markers (joint centres and segment lengths), the plates' own contact intervals, and
+the published range of the adult plantarflexor peak at push-off (1.2–2.0 N·m/kg; Winter 2009).
+"""
+
+import csv
+import json
+import os
+
+import numpy as np
+import pytest
+
+from gaitjax.cli import main
+from gaitjax.models import whole_body_topology
+
+pytestmark = pytest.mark.slow
+
+FILES = ["moments.csv", "moments_nonconsistent.csv", "moments_consistent_positions.csv", "reactions.csv",
+         "residuals.csv", "kinematics.csv", "summary.json", "moments.png", "residuals.png",
+         "constraints.png"]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def walking(tmp_path_factory):
+    out = tmp_path_factory.mktemp("walking")
+    assert main(["analyze", "--example", "--out", str(out)]) == 0  # `--example` alone: walking
+    return out, json.loads((out / "summary.json").read_text())
+
+
+def _header(path):
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    return [h.split(" [")[0] for h in rows[0]], np.array(rows[1:], dtype=float)
+
+
+def test_every_file_is_written(walking):
+    out, _ = walking
+    for name in FILES:
+        assert (out / name).is_file() and os.path.getsize(out / name) > 0, name
+    head, values = _header(out / "moments.csv")
+    drivers = list(whole_body_topology().driver_names)
+    assert head == ["time", *drivers, "support_r", "support_l"]
+    assert values.shape == (151, 1 + 44 + 2) and np.isfinite(values).all()
+    for name in ("moments_nonconsistent.csv", "moments_consistent_positions.csv"):
+        assert _header(out / name)[0] == head
+
+
+def test_constraints_and_convergence(walking):
+    _, s = walking
+    assert s["max_constraint_violation"]["after_projection"] <= 1e-9
+    assert s["max_constraint_violation"]["before_projection"] > 1e-3  # the markers were not consistent
+    assert s["convergence"]["all_converged"]
+    assert 2.0 <= s["cutoff_hz"]["markers"] <= 8.0  # the paper's search range for walking
+    assert s["cutoff_hz"]["forces"] == s["cutoff_hz"]["markers"]
+
+
+def test_joint_centres_against_the_static_calibration(walking):
+    """Documented distances (README): the consistent hip and knee centres stay within 15 mm RMS
+    of their marker estimates, every cluster moves less than 5 mm from rigid, and the legs'
+    segment lengths in walking match the static trial's epicondyle/malleolus centres within
+    10 mm."""
+    _, s = walking
+    c = s["checks"]
+    for n in ("hip_r", "hip_l", "knee_r", "knee_l"):
+        assert c["consistent_vs_estimated_point_mm"][n]["rms"] <= 15.0, n
+    assert max(c["cluster_fit_rms_max_mm"].values()) <= 5.0
+    for seg in ("thigh_r", "thigh_l", "shank_r", "shank_l", "foot_r", "foot_l"):
+        assert abs(c["segment_length_trial_minus_static_mm"][seg]) <= 10.0, seg
+
+
+def test_plates_go_to_the_right_feet(walking):
+    _, s = walking
+    plates = s["checks"]["plates"]
+    assert plates and all(p["plate"] == p["foot"] for p in plates)  # the .mot's right/left columns
+    assert s["checks"]["plates_untouched"] == []
+
+
+def test_moments_are_physiological(walking):
+    out, s = walking
+    pf = s["checks"]["peak_plantarflexor_moment_nm_per_kg"]
+    assert 1.2 <= pf["r"] <= 2.0 and 1.2 <= pf["l"] <= 2.0, pf
+    v = s["checks"]["vertical_residual_force"]
+    assert np.isfinite(v["peak_n"]) and v["peak_n"] > 0.0
+    head, m = _header(out / "moments.csv")
+    # Winter's support moment is extensor (positive) through most of single support.
+    right = m[:, head.index("support_r")]
+    assert np.median(right[right != 0]) > 0.0
+
+
+def test_kinematics_table_angles(walking):
+    out, _ = walking
+    head, k = _header(out / "kinematics.csv")
+    knee = k[:, head.index("knee_r_flexion")]
+    assert 50.0 <= knee.max() <= 75.0 and knee.min() >= -15.0  # degrees: swing-phase flexion
