@@ -168,7 +168,7 @@ def _guess_map(trial):
 
     for name in BUILTIN_MAPS:
         m = builtin_map(name)
-        if set(m.markers()) <= set(trial.names):
+        if {m.resolve(n, trial.names) for n in m.markers()} <= set(trial.names):
             return m
     raise ValueError(
         f"{trial.source}: unknown marker set (none of the bundled maps {', '.join(BUILTIN_MAPS)} finds all its "

@@ -63,7 +63,7 @@ from .models import sagittal_leg, whole_body
 from .models.anthropometry import load_overrides
 from .models.whole_body import SEGMENTS as WB_SEGMENTS
 from .models.whole_body import whole_body_topology
-from .signal import fill_gaps
+from .signal import GapError, fill_gaps
 from .signal import butterworth_lowpass, residual_analysis, resample
 from .signal.residual import SEARCH_RANGES
 from .signal import same_cutoff as _same_cutoff
@@ -347,21 +347,30 @@ def facing_axis(points: Mapping[str, np.ndarray], up: str) -> str:
 
 
 def _prepare(trial: MarkerTrial, needed, max_gap: int):
-    """The frames where every `needed` marker is seen (first to last), short gaps filled.
-    **Returns:** ``(trial, first frame kept, frames dropped)``."""
+    """The frames where every `needed` marker (file names) is seen, first to last, with short
+    gaps filled. **Returns:** ``(trial, first frame kept, frames dropped)``."""
     cols = [trial.index(n) for n in needed]
-    seen = np.isfinite(trial.positions[:, cols]).all(axis=2).all(axis=1)
-    if not seen.any():
+    seen = np.isfinite(trial.positions[:, cols]).all(axis=2)
+    never = [n for n, s in zip(needed, seen.T, strict=True) if not s.any()]
+    if never:
+        raise MissingDataError(f"{trial.source}: marker(s) {', '.join(never)} are in no frame; the marker map needs "
+                               "them (give a map without them, or a trial where they were tracked)")  # fmt: skip
+    every = seen.all(axis=1)
+    if not every.any():
         raise MissingDataError(
             f"{trial.source}: no frame shows all the {len(cols)} markers the marker map needs at once; "
-            "check the marker names against the map"
+            "fill or trim the trial"
         )
-    first, last = np.flatnonzero(seen)[[0, -1]]
-    positions = trial.positions[first : last + 1]
+    first, last = np.flatnonzero(every)[[0, -1]]
+    positions = trial.positions[first : last + 1].copy()
     t = trial.t[first : last + 1]
-    filled, _ = fill_gaps(positions[:, cols], t, max_gap=max_gap, names=list(needed))
-    positions = positions.copy()
-    positions[:, cols] = filled
+    try:
+        positions[:, cols], _ = fill_gaps(positions[:, cols], t, max_gap=max_gap, names=list(needed))
+    except GapError as e:
+        runs = "; ".join(f"{g.name} at file frames {g.first + first}–{g.last + first} "
+                         f"({g.t_first:.3f}–{g.t_last:.3f} s, {g.length} frames)" for g in e.gaps)  # fmt: skip
+        raise GapError(f"{trial.source}: gaps longer than max_gap = {max_gap} frames: {runs}. Raise max_gap, "
+                       "or trim the trial", e.gaps) from None  # fmt: skip
     return replace(trial, positions=positions, t=t), int(first), len(trial.t) - len(t)
 
 
@@ -425,9 +434,10 @@ def analyze_trial(
     if progress is not None:
         progress("condition markers")
     start = time.perf_counter()
-    lab, first, dropped = _prepare(trial, marker_map.markers(), max(1, int(round(max_gap * trial.rate))))
+    needed = [marker_map.resolve(n, trial.names) for n in marker_map.markers()]
+    lab, first, dropped = _prepare(trial, needed, max(1, int(round(max_gap * trial.rate))))
     t, fs = lab.t, lab.rate
-    cols = [lab.index(n) for n in marker_map.markers()]
+    cols = [lab.index(n) for n in needed]
     fc, analysis = _marker_cutoff(lab.positions[:, cols], fs, cutoff, search_range)
     positions = lab.positions.copy()
     positions[:, cols] = butterworth_lowpass(positions[:, cols], fs, fc)

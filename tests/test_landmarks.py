@@ -336,11 +336,6 @@ def test_marker_absent_from_the_movement_trial(walking):
         anatomical_points(m, walking.markers, static=_without(walking.static, "R.Thigh.Rear"))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="points.py at_trial: at_static() runs inside the try around calibrate_cluster, so a static "
-    "trial's missing marker (a MarkerError, a ValueError) is re-raised as MarkerMapError",
-)
 def test_marker_absent_from_the_static_trial_is_a_marker_error(walking):
     m = builtin_map("opensim-gait2354")
     with pytest.raises(MarkerError, match=r"marker 'R\.Knee\.Med' is not in .*subject01_static\.trc.*'knee_r'"):

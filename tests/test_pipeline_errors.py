@@ -126,7 +126,7 @@ def test_marker_in_the_map_absent_from_the_trial(walking):
         _analyze(walking, markers=_without(walking.markers, "R.Heel"))
     with pytest.raises(MarkerError, match=r"marker 'R\.Thigh\.Rear' is not in .*subject01_static\.trc.*'knee_r'"):
         _analyze(walking, static=_without(walking.static, "R.Thigh.Rear"))
-    with pytest.raises(MarkerMapError, match=r"points\.knee_r: marker 'R\.Knee\.Med' is not in .*subject01_static"):
+    with pytest.raises(MarkerError, match=r"marker 'R\.Knee\.Med' is not in .*subject01_static.*'knee_r'"):
         _analyze(walking, static=_without(walking.static, "R.Knee.Med"))
     with pytest.raises(MarkerMapError, match=r"carries knee_r, .*pass the static trial \(--static\)"):
         _analyze(walking, static=None)
@@ -144,11 +144,6 @@ def test_cli_marker_absent(walking, tmp_path, capsys):
     assert not (tmp_path / "out" / "moments.csv").exists()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="pipeline._prepare and cli._guess_map look markers up by the map's names only, ignoring "
-    "MarkerMap.aliases, which only anatomical_points honours",
-)
 def test_aliases_are_honoured_by_analyze_trial(walking, no_jax):
     """The map names V.Sacral, the lab calls it SACR, the map's alias says so: the trial passes
     the marker checks and fails only on the force file's time base (shifted 10 s)."""
@@ -166,7 +161,7 @@ def test_gap_over_the_limit_names_marker_and_frames(walking):
     """A 1 s gap (60 frames) in the middle of one marker; the limit is 0.2 s (12 frames)."""
     bad = _with_gap(walking.markers, "R.Thigh.Front", slice(60, 120))
     with pytest.raises(
-        GapError, match=r"max_gap = 12 frames.*\n  R\.Thigh\.Front: frames 60–119 \(60 frames, 1–1\.983 s\)"
+        GapError, match=r"max_gap = 12 frames: R\.Thigh\.Front at file frames 60–119 \(1\.000–1\.983 s, 60 frames\)"
     ):
         _analyze(walking, markers=bad)
     short = _with_gap(walking.markers, "R.Thigh.Front", slice(60, 70))  # 10 frames: filled
@@ -174,26 +169,16 @@ def test_gap_over_the_limit_names_marker_and_frames(walking):
         _analyze(walking, markers=short, plates=[replace(p, t=p.t + 10.0) for p in walking.plates])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="pipeline._prepare passes fill_gaps neither the file nor the offset of its trimmed frames: the "
-    "GapError does not name the marker file",
-)
 def test_gap_message_names_the_file(walking):
     with pytest.raises(GapError, match=r"subject01_walk1\.trc"):
         _analyze(walking, markers=_with_gap(walking.markers, "R.Thigh.Front", slice(60, 120)))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="pipeline._prepare trims the leading frames where markers are missing, then fill_gaps numbers "
-    "the gap's frames from the trimmed start: the frames reported are not the file's",
-)
 def test_gap_frames_are_the_file_frames_after_trimming(walking):
     bad = _with_gap(walking.markers, "R.Thigh.Front", slice(60, 120))
     pos = bad.positions.copy()
     pos[:10] = np.nan  # every marker missing in the first 10 frames: trimmed off
-    with pytest.raises(GapError, match=r"R\.Thigh\.Front: frames 60–119 \(60 frames, 1–1\.983 s\)"):
+    with pytest.raises(GapError, match=r"R\.Thigh\.Front at file frames 60–119 \(1\.000–1\.983 s, 60 frames\)"):
         _analyze(walking, markers=replace(bad, positions=pos))
 
 
@@ -203,14 +188,9 @@ def test_cli_gap_over_the_limit(walking, tmp_path, capsys):
     code, err = _cli(capsys, "--markers", csv, "--forces", MOT, "--static", STATIC, "--mass", 72.6,
                      "--height", 1.8, "--out", tmp_path / "out")  # fmt: skip
     assert code == 2
-    assert "L.Shank.Rear: frames 45–104 (60 frames, 0.75–1.733 s)" in err
+    assert "L.Shank.Rear at file frames 45–104 (0.750–1.733 s, 60 frames)" in err
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="pipeline._prepare: a marker the map needs that no frame shows (gait-raw's heels) gives "
-    "'no frame shows all the 11 markers' without naming the marker",
-)
 def test_marker_never_seen_is_named():
     trial = read_c3d(GAIT_RAW)
     with pytest.raises(MissingDataError, match=r"gait-raw\.c3d.*RHEE"):
@@ -315,11 +295,6 @@ def test_guess_map_recognises_the_bundled_sets(walking):
     assert _guess_map(read_c3d(GAIT_RAW).markers).source == "bundled map 'plug-in-gait-lower'"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="cli._guess_map compares the map's marker names with the trial's, ignoring the map's aliases "
-    "(SACR = ['VSAC']), so BMC_Gait.c3d is an 'unknown marker set'",
-)
 def test_guess_map_honours_aliases():
     assert _guess_map(read_c3d(BMC).markers).source == "bundled map 'plug-in-gait-lower'"
 
@@ -338,7 +313,7 @@ def test_cli_usage_errors(tmp_path, capsys):
     assert code == 2 and "none.toml not found" in err
     code, err = _cli(capsys, "--markers", GAIT_RAW, "--forces", GAIT_RAW, "--mass", 70, "--height", 1.7,
                      "--out", tmp_path)  # fmt: skip
-    assert code == 2 and "gait-raw.c3d: no frame shows all the 11 markers the marker map needs" in err
+    assert code == 2 and "gait-raw.c3d: marker(s) RHEE, LHEE are in no frame" in err
 
 
 # A plate never touched.

@@ -116,6 +116,11 @@ class MarkerMap:
     def needs_static(self) -> bool:
         return any(r.needs_static for r in self.rules.values()) or any(v.cluster for v in self.vectors.values())
 
+    def resolve(self, marker: str, names) -> str:
+        """The name under which a trial with marker `names` holds `marker`: itself, else its
+        first alias present (else `marker`, for the caller's error)."""
+        return next((a for a in (marker, *self.aliases.get(marker, ())) if a in names), marker)
+
     def markers(self, static: bool = False) -> tuple[str, ...]:
         """Every marker the movement trial (or, with `static`, the static trial) must hold."""
         out: dict[str, None] = {}

@@ -52,9 +52,8 @@ class _Trial:
         """`(T, len(names), 3)`."""
         cols = []
         for n in names:
-            present = [a for a in (n, *self.map.aliases.get(n, ())) if a in self.trial.names]
             try:
-                cols.append(self.trial.index(present[0] if present else n))
+                cols.append(self.trial.index(self.map.resolve(n, self.trial.names)))
             except MarkerError as e:
                 raise MarkerError(f"{e} Point {point!r} of {self.map.source} needs it (in the {self.what}).") from None
         return self.positions[:, cols]
@@ -131,9 +130,9 @@ def anatomical_points(
         if n not in points:
             rule = marker_map.rules[n]
             if rule.cluster:
-                ref = still.get(rule.cluster, n)[0]
+                ref, here = still.get(rule.cluster, n)[0], at_static(n)[0]
                 try:
-                    clusters[n] = calibrate_cluster(rule.cluster, ref[None], at_static(n)[0][None])
+                    clusters[n] = calibrate_cluster(rule.cluster, ref[None], here[None])
                 except ValueError as e:
                     raise MarkerMapError(f"{marker_map.source}: points.{n}: {e}") from None
                 points[n], rms[n] = clusters[n].track(moving.get(rule.cluster, n))
