@@ -18,25 +18,15 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import argparse  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
-import time  # noqa: E402
 
 import numpy as np  # noqa: E402
+
+from .timing import repeat, timed  # noqa: E402
 
 FLAG = "--xla_cpu_use_fusion_emitters=false"
 
 
-def _median(fn, repeats):
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
-
-
 def run(frames: int, repeats: int) -> None:
-    import jax
-
     import gaitjax  # noqa: F401
     from gaitjax.dynamics import Load, inverse_dynamics, make_loads
     from gaitjax.testing.oracle import PinocchioTree, exact_kinematics, random_inertia
@@ -54,11 +44,8 @@ def run(frames: int, repeats: int) -> None:
     point = X[:, topo.slot("hand_r")]
     loads = make_loads(topo, {"push": Load("hand_r", force, point, moment)})
 
-    start = time.perf_counter()
-    jax.block_until_ready(inverse_dynamics(tree.model, inertia, kin, loads, method="tree"))
-    compile_s = time.perf_counter() - start
-    ours = _median(lambda: jax.block_until_ready(inverse_dynamics(tree.model, inertia, kin, loads, method="tree")),
-                   repeats)
+    _, compile_s = timed(lambda: inverse_dynamics(tree.model, inertia, kin, loads, method="tree"))
+    ours = repeat(lambda: inverse_dynamics(tree.model, inertia, kin, loads, method="tree"), repeats).median
 
     pt = PinocchioTree(tree, inertia)
     q, v, a, Q = pt.state(theta, t)
@@ -69,7 +56,7 @@ def run(frames: int, repeats: int) -> None:
         for i in range(frames):
             pt.rnea(q[i], v[i], a[i], fext[i])
 
-    theirs = _median(rnea_all, repeats)
+    theirs = repeat(rnea_all, repeats).median
     flags = os.environ.get("XLA_FLAGS", "") or "(default)"
     print(f"XLA_FLAGS {flags}: {frames} frames, {topo}")
     print(f"  gaitjax tree (moments, all reactions, residuals): {ours / frames * 1e6:8.1f} µs/frame "

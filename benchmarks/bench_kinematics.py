@@ -26,15 +26,7 @@ from gaitjax.kinematics.consistency import _consistency, _inputs  # noqa: E402
 from gaitjax.testing.models import humanoid, smooth_motion  # noqa: E402
 
 from .numpy_kinematics import NumpyConsistency  # noqa: E402
-
-
-def median_time(fn, repeats):
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        jax.block_until_ready(fn())
-        times.append(time.perf_counter() - start)
-    return float(np.median(times)), float(np.min(times)), float(np.max(times))
+from .timing import repeat  # noqa: E402
 
 
 def main() -> None:
@@ -61,7 +53,8 @@ def main() -> None:
         compiled = _consistency.lower(model, P, V, tt, given, method, 1e-12, 20).compile()
         compile_s = time.perf_counter() - start
         sol = compiled(model, P, V, tt)
-        med, lo, hi = median_time(lambda c=compiled: c(model, P, V, tt), args.repeats)
+        run = repeat(lambda c=compiled: c(model, P, V, tt), args.repeats)
+        med, lo, hi = run.median, run.min, run.max
         results[method] = sol
         print(f"gaitjax {method:5s}: compile {compile_s:5.2f} s; run {med * 1e3 / args.frames:8.3f} ms/frame "
               f"(median of {args.repeats}; min {lo * 1e3 / args.frames:.3f}, max {hi * 1e3 / args.frames:.3f}); "
@@ -79,7 +72,7 @@ def main() -> None:
     err_qd = max(float(np.max(np.abs(o[1] - np.asarray(sol.qd[k])))) for k, o in enumerate(out))
     print(f"numpy per-frame: {numpy_s * 1e3:8.3f} ms/frame over {n} frames "
           f"(agrees with gaitjax: |Δq| ≤ {err:.1e}, |Δq̇| ≤ {err_qd:.1e})")
-    tree_med = median_time(lambda: _consistency(model, P, V, tt, given, "tree", 1e-12, 20), args.repeats)[0]
+    tree_med = repeat(lambda: _consistency(model, P, V, tt, given, "tree", 1e-12, 20), args.repeats).median
     print(f"ratio numpy / gaitjax tree (tree re-timed after numpy): {numpy_s / (tree_med / args.frames):.1f}×")
 
 

@@ -1,0 +1,450 @@
+"""The whole benchmark in one run: gaitjax against the per-frame NumPy baseline, Pinocchio's RNEA
+and OpenSim's IK/ID tools, each measurement in its own subprocess so that its peak memory (RSS)
+is its own and XLA's flags can differ; writes ``results.json`` and ``results.md``.
+
+Stages (each a function returning a JSON-able dict):
+- `stage_gaitjax`: the 33-body, 44-DOF humanoid (`gaitjax.testing.models.humanoid`) on a
+  synthetic gait-like trial (`smooth_motion`, 100 Hz, 5 mm marker noise): consistency
+  (`consistent_kinematics`: projection, velocities, accelerations), then inverse dynamics
+  (`inverse_dynamics`, one 40 N push on the right hand); the NumPy per-frame implementation of
+  the same consistency on an evenly spaced subset of the frames; Pinocchio's RNEA on the
+  equivalent model and the exact motion (driver moments and base wrench only).
+- `stage_opensim`: OpenSim's InverseKinematicsTool and InverseDynamicsTool on the bundled
+  subject01 walking trial, given a Gait2354 ``.osim`` model.
+- `stage_bundled_trial`: the bundled walking trial through `gaitjax.pipeline.analyze_trial`.
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+from importlib import metadata, resources
+from pathlib import Path
+
+import numpy as np
+
+from .timing import CompileEvents, Stats, peak_rss_mb, repeat, timed
+
+NO_FUSION = "--xla_cpu_use_fusion_emitters=false"
+FLAG_SETS = {"default": "", "no-fusion": NO_FUSION}
+SUBJECT = ("gaitjax.examples", "data", "opensim_subject01")
+OPENSIM_MASS, ASSUMED_HEIGHT = 72.6, 1.80  # kg (stated by the data set); m (assumed: not stated)
+TARGETS = {"speedup": 10.0, "compile_s": 5.0, "peak_mb_10k": 2048.0}
+
+
+# ------------------------------------------------------------------------------------- stages
+def _synthetic_trial(frames: int):
+    """The humanoid, its driver motion, times, noisy point trajectories and the hand load."""
+    import jax
+
+    from gaitjax.dynamics import Load, make_loads
+    from gaitjax.testing.models import humanoid, smooth_motion
+
+    tree = humanoid()
+    topo = tree.topology
+    theta = smooth_motion(tree, seed=1)
+    t = np.arange(frames) / 100.0
+    X = np.asarray(jax.jit(jax.vmap(lambda s: tree.pose(theta(s))))(t))
+    X = X + 0.005 * np.random.default_rng(0).standard_normal(X.shape)
+    points = {n: X[:, i] for i, n in enumerate(topo.slot_names)}
+    rng = np.random.default_rng(1)
+    force, moment = rng.normal(size=(frames, 3)) * 40.0, rng.normal(size=(frames, 3)) * 3.0
+    hand = X[:, topo.slot("hand_r")]
+    loads = make_loads(topo, {"push": Load("hand_r", force, hand, moment)})
+    return tree, theta, t, points, loads, (force, hand, moment)
+
+
+def _program(jitted, *args) -> dict:
+    """Size and XLA's flop estimate of an already compiled program (the cache answers: pass the
+    arguments exactly as the public function does)."""
+    compiled = jitted.lower(*args).compile()
+    cost = compiled.cost_analysis() or {}
+    return {"hlo_chars": len(compiled.as_text()), "flops": float(cost.get("flops", float("nan")))}
+
+
+def stage_gaitjax(frames: int, repeats: int, numpy_frames: int) -> dict:
+    """gaitjax consistency + inverse dynamics, NumPy consistency and Pinocchio RNEA on `frames`."""
+    import jax.numpy as jnp
+    from scipy.interpolate import CubicSpline
+
+    events = CompileEvents()
+    import gaitjax
+    from gaitjax.dynamics.inverse import _run
+    from gaitjax.kinematics.consistency import _consistency, _inputs
+    from gaitjax.testing.oracle import PinocchioTree, exact_kinematics, random_inertia
+
+    from .numpy_kinematics import NumpyConsistency
+
+    out = {"frames": frames, "xla_flags": os.environ.get("XLA_FLAGS", ""), "rss_after_import_mb": peak_rss_mb()}
+    tree, theta, t, points, loads, (force, hand, moment) = _synthetic_trial(frames)
+    topo = tree.topology
+    model = gaitjax.calibrate(topo, points, t)
+    inertia = random_inertia(topo, seed=1)
+
+    def consistency():
+        return gaitjax.consistent_kinematics(model, points, t)
+
+    P, V, given, tt = _inputs(topo, points, t)
+    events.reset()
+    sol, first = timed(consistency)
+    steady = repeat(consistency, repeats)
+    out["consistency"] = {
+        "first_call_s": first, "compile_s": first - steady.median, "split_s": events.snapshot(),
+        "run": steady.asdict(), "max_phi": float(np.max(sol.phi_max)), "max_iterations": int(np.max(sol.iterations)),
+        "program": _program(_consistency, model, jnp.asarray(P), jnp.asarray(V), jnp.asarray(tt), given, "tree",
+                            1e-12, 20),
+    }  # fmt: skip
+
+    def dynamics(kin=sol, m=model):
+        return gaitjax.inverse_dynamics(m, inertia, kin, loads)
+
+    events.reset()
+    _, first = timed(dynamics)
+    steady = repeat(dynamics, repeats)
+    g = jnp.asarray((0.0, -9.81, 0.0))
+    out["dynamics"] = {
+        "first_call_s": first, "compile_s": first - steady.median, "split_s": events.snapshot(),
+        "run": steady.asdict(),
+        "program": _program(_run, model, inertia, loads, g, sol.t, sol.q, sol.qd, sol.qdd, "tree"),
+    }  # fmt: skip
+    out["peak_rss_mb"] = peak_rss_mb()
+
+    n = min(numpy_frames, frames)
+    if n:
+        ref = NumpyConsistency(model, CubicSpline(t, np.asarray(sol.motion(t))))
+        q_meas = np.stack([points[s] for s in topo.slot_names], 1).reshape(frames, -1)
+        picks = np.linspace(0, frames - 1, n).astype(int)
+        per_frame, worst = [], np.zeros(3)
+        for k in picks:
+            res, seconds = timed(lambda k=k: ref.project(q_meas[k], t[k]))
+            per_frame.append(seconds)
+            ours = (sol.q[k], sol.qd[k], sol.qdd[k])
+            worst = np.maximum(worst, [np.max(np.abs(a - np.asarray(b))) / np.max(np.abs(np.asarray(b)))
+                                       for a, b in zip(res, ours, strict=True)])  # fmt: skip
+        out["numpy"] = {
+            "frames_timed": n, "mean_per_frame_s": float(np.mean(per_frame)),
+            "per_frame": Stats(float(np.median(per_frame)), float(np.min(per_frame)), float(np.max(per_frame)),
+                               n).asdict(),
+            "extrapolated_trial_s": float(np.mean(per_frame)) * frames,
+            "max_rel_diff": dict(zip(("q", "qd", "qdd"), map(float, worst), strict=True)),
+        }  # fmt: skip
+
+    pt = PinocchioTree(tree, inertia)
+    q, v, a, Q = pt.state(theta, t)
+    leaf = [b.name for b in topo.bodies].index("hand_r")
+    fext = [pt.external(q[i], leaf, force[i], hand[i], moment[i]) for i in range(frames)]
+    taus = []
+
+    def rnea_all():
+        taus[:] = [pt.rnea(q[i], v[i], a[i], fext[i]) for i in range(frames)]
+
+    steady = repeat(rnea_all, repeats)
+    exact = dynamics(exact_kinematics(tree, theta, t), tree.model)
+    angle = np.array([d.kind == "angle" for d in topo.drivers])
+    theirs = np.stack([pt.driver_moments(tau, Q[i])[0] for i, tau in enumerate(taus)])
+    ours = np.asarray(exact.moment)[:, angle]
+    out["pinocchio"] = {
+        "run": steady.asdict(),
+        "max_rel_diff_driver_moments": float(np.abs(ours - theirs).max() / np.abs(theirs).max()),
+    }
+    return out
+
+
+def stage_opensim(osim: str | None) -> dict:
+    """OpenSim's IK then ID tools on the bundled subject01 walk (needs a Gait2354 ``.osim``)."""
+    try:
+        import opensim
+    except ImportError:
+        return {"status": "not run: opensim is not installed (pip install opensim)"}
+    info = {"version": opensim.__version__}
+    if osim is None:
+        return info | {"status": (
+            "not run: no Gait2354 .osim model available: the opensim wheel ships none and the bundled "
+            "trial has markers, forces and the marker set only; pass --osim PATH (e.g. the "
+            "subject01_simbody.osim of the OpenSim Gait2354_Simbody example)")}  # fmt: skip
+    work = Path(tempfile.mkdtemp(prefix="gaitjax-opensim-"))
+    with resources.as_file(resources.files(SUBJECT[0]).joinpath(*SUBJECT[1:])) as data:
+        for name in ("subject01_walk1.trc", "subject01_walk1_grf.mot", "subject01_walk1_grf.xml",
+                     "gait2354_Scale_MarkerSet.xml"):  # fmt: skip
+            shutil.copy(Path(data) / name, work / name)
+    model = opensim.Model(str(osim))
+    if model.getMarkerSet().getSize() == 0:  # a scaled model carries its own placed markers
+        model.updateMarkerSet(opensim.MarkerSet(str(work / "gait2354_Scale_MarkerSet.xml")))
+    model.initSystem()
+    markers = opensim.TimeSeriesTableVec3(str(work / "subject01_walk1.trc"))
+    times = markers.getIndependentColumn()
+    t0, t1, frames = times[0], times[-1], len(times)
+
+    ik = opensim.InverseKinematicsTool()
+    ik.setModel(model)
+    ik.setMarkerDataFileName(str(work / "subject01_walk1.trc"))
+    ik.setStartTime(t0)
+    ik.setEndTime(t1)
+    ik.setResultsDir(str(work))
+    ik.setOutputMotionFileName(str(work / "ik.mot"))
+    _, ik_s = timed(ik.run)
+
+    idt = opensim.InverseDynamicsTool()
+    idt.setModel(model)
+    idt.setCoordinatesFileName(str(work / "ik.mot"))
+    idt.setExternalLoadsFileName(str(work / "subject01_walk1_grf.xml"))
+    idt.setLowpassCutoffFrequency(6.0)
+    excluded = opensim.ArrayStr()
+    excluded.append("Muscles")
+    idt.setExcludedForces(excluded)
+    idt.setStartTime(t0)
+    idt.setEndTime(t1)
+    idt.setResultsDir(str(work))
+    idt.setOutputGenForceFileName("id.sto")
+    _, id_s = timed(idt.run)
+    shutil.rmtree(work, ignore_errors=True)
+    return info | {"status": "ok", "model": str(osim), "frames": frames, "ik_s": ik_s, "id_s": id_s,
+                   "peak_rss_mb": peak_rss_mb()}  # fmt: skip
+
+
+def stage_bundled_trial() -> dict:
+    """The bundled OpenSim walking trial through the whole-body pipeline, if this gaitjax has it."""
+    from gaitjax import pipeline
+
+    if not hasattr(pipeline, "analyze_trial"):
+        return {"status": "not available in this version (no gaitjax.pipeline.analyze_trial)"}
+    from gaitjax.io import read_grf_mot, read_trc
+    from gaitjax.landmarks import builtin_map
+
+    with resources.as_file(resources.files(SUBJECT[0]).joinpath(*SUBJECT[1:])) as data:
+        data = Path(data)
+        trial, static = read_trc(data / "subject01_walk1.trc"), read_trc(data / "subject01_static.trc")
+        plates = list(read_grf_mot(data / "subject01_walk1_grf.mot", data / "subject01_walk1_grf.xml").values())
+    result, seconds = timed(lambda: pipeline.analyze_trial(
+        trial, plates, marker_map=builtin_map("opensim-gait2354"), mass=OPENSIM_MASS, height=ASSUMED_HEIGHT,
+        static=static))  # fmt: skip
+    return {"status": "ok", "frames": len(result.t), "total_s": seconds, "height_m_assumed": ASSUMED_HEIGHT,
+            "stages_s": {k: float(v) for k, v in result.timings.items()}, "peak_rss_mb": peak_rss_mb()}
+
+
+STAGES = {"gaitjax": stage_gaitjax, "opensim": stage_opensim, "bundled-trial": stage_bundled_trial}
+
+
+# ------------------------------------------------------------------------------ orchestration
+def run_child(stage: str, flags: str = "", timeout: float = 600.0, **kwargs) -> dict:
+    """Run one stage in a fresh interpreter (its own XLA flags and peak RSS); failures are
+    reported as the row's status, not raised."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "out.json"
+        cmd = [sys.executable, "-m", "benchmarks", "--child", stage, "--child-out", str(path),
+               "--child-args", json.dumps(kwargs)]  # fmt: skip
+        root = str(Path(__file__).resolve().parent.parent)
+        env = dict(os.environ, XLA_FLAGS=flags, OPENBLAS_NUM_THREADS="1",
+                   PYTHONPATH=os.pathsep.join(filter(None, (root, os.environ.get("PYTHONPATH")))))
+        try:  # cwd: files that tools leave behind (OpenSim's opensim.log) go with the temporary folder
+            proc = subprocess.run(cmd, env=env, cwd=tmp, capture_output=True, text=True, timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return {"status": f"failed: timed out after {timeout:.0f} s"}
+        if proc.returncode or not path.exists():
+            tail = (proc.stderr.strip().splitlines() or ["(no output)"])[-1]
+            return {"status": f"failed (exit {proc.returncode}): {tail}"}
+        result = json.loads(path.read_text())
+    return {"status": "ok"} | result
+
+
+def child_main(stage: str, out: str, kwargs: str) -> None:
+    """Entry point of a child process: run `stage` and write its dict as JSON to `out`."""
+    Path(out).write_text(json.dumps(STAGES[stage](**json.loads(kwargs)), indent=1))
+
+
+def _version(name: str) -> str | None:
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def machine() -> dict:
+    """CPU model, cores, memory and the versions that matter."""
+    cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                if line.startswith("model name")), platform.processor())  # fmt: skip
+    mem = next((int(line.split()[1]) // 1024 for line in Path("/proc/meminfo").read_text().splitlines()
+                if line.startswith("MemTotal")), None)  # fmt: skip
+    return {"cpu": cpu, "cores": os.cpu_count(), "memory_mb": mem, "python": platform.python_version(),
+            **{k: _version(k) for k in ("jax", "jaxlib", "numpy", "scipy", "pin", "opensim", "gaitjax")}}
+
+
+def targets(runs: list[dict]) -> dict:
+    """The issue's must-show targets, judged on the default XLA flags (and shown for both)."""
+    out = {}
+    for label in FLAG_SETS:
+        by_frames = {r["frames"]: r for r in runs if r.get("status") == "ok" and r["flags"] == label}
+        one, ten = by_frames.get(1000), by_frames.get(10000)
+        row = {}
+        if one and "numpy" in one:
+            speedup = one["numpy"]["extrapolated_trial_s"] / one["consistency"]["run"]["median"]
+            row["speedup_vs_numpy_1000"] = {"value": speedup, "met": speedup >= TARGETS["speedup"]}
+        if one:
+            compile_s = one["consistency"]["compile_s"] + one["dynamics"]["compile_s"]
+            row["compile_s"] = {"value": compile_s, "met": compile_s <= TARGETS["compile_s"]}
+        if ten:
+            row["peak_mb_10000"] = {"value": ten["peak_rss_mb"], "met": ten["peak_rss_mb"] <= TARGETS["peak_mb_10k"]}
+        out[label] = row
+    return out
+
+
+def plan(quick: bool, frames: list[int], numpy_frames: int, repeats: int) -> list[tuple[str, str, dict]]:
+    """``(label, XLA flags, stage kwargs)`` of every gaitjax child to run."""
+    labels = ["default"] if quick else list(FLAG_SETS)
+    return [(label, FLAG_SETS[label], {"frames": n, "repeats": repeats if n <= 1000 else min(repeats, 3),
+                                       "numpy_frames": numpy_frames})
+            for n in frames for label in labels]  # fmt: skip
+
+
+def run(quick: bool, frames: list[int], numpy_frames: int, repeats: int, osim: str | None, out: Path,
+        say=print) -> dict:
+    """Every stage, each in a child process; writes ``results.json`` and ``results.md`` to `out`."""
+    started = datetime.datetime.now(datetime.timezone.utc)
+    results = {"date": started.strftime("%Y-%m-%d %H:%M UTC"), "machine": machine(), "quick": quick,
+               "load_average_start": os.getloadavg(), "runs": []}  # fmt: skip
+    for label, flags, kwargs in plan(quick, frames, numpy_frames, repeats):
+        say(f"gaitjax, {kwargs['frames']} frames, XLA flags {label} ...")
+        results["runs"].append(run_child("gaitjax", flags, **kwargs) | {"flags": label, "frames": kwargs["frames"]})
+        say("  " + _run_line(results["runs"][-1]))
+    say("OpenSim IK + ID ...")
+    results["opensim"] = run_child("opensim", osim=osim)
+    say(f"  {results['opensim']['status']}")
+    say("bundled trial through the whole-body pipeline ...")
+    results["bundled_trial"] = run_child("bundled-trial")
+    say(f"  {results['bundled_trial']['status']}")
+    results["targets"] = targets(results["runs"])
+    results["load_average_end"] = os.getloadavg()
+    results["wall_s"] = (datetime.datetime.now(datetime.timezone.utc) - started).total_seconds()
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
+    (out / "results.md").write_text(markdown(results))
+    say(f"wrote {out / 'results.json'} and {out / 'results.md'}")
+    return results
+
+
+# ------------------------------------------------------------------------------------ report
+def _us(stats: dict, n: int) -> str:
+    """``median (min–max)`` µs per frame."""
+    return f"{stats['median'] / n * 1e6:,.1f} ({stats['min'] / n * 1e6:,.1f}–{stats['max'] / n * 1e6:,.1f})"
+
+
+def _run_line(r: dict) -> str:
+    if r.get("status") != "ok":
+        return r.get("status", "?")
+    n = r["frames"]
+    return (f"consistency {_us(r['consistency']['run'], n)} µs/frame, compile {r['consistency']['compile_s']:.1f} s; "
+            f"ID {_us(r['dynamics']['run'], n)} µs/frame, compile {r['dynamics']['compile_s']:.1f} s; "
+            f"peak {r['peak_rss_mb']:.0f} MB")  # fmt: skip
+
+
+def markdown(res: dict) -> str:
+    """`results.md`: machine, the timing table, ratios, targets, the profile, OpenSim and the
+    bundled trial."""
+    m = res["machine"]
+    la = lambda x: " ".join(f"{v:.1f}" for v in x)  # noqa: E731
+    lines = [
+        "# gaitjax benchmark results",
+        "",
+        f"Generated by `python -m benchmarks{' --quick' if res['quick'] else ''}` on {res['date']}; "
+        f"whole run {res['wall_s']:.0f} s.",
+        "",
+        f"Machine: {m['cpu']}, {m['cores']} cores, {m['memory_mb']} MB; Python {m['python']}, jax {m['jax']} "
+        f"(jaxlib {m['jaxlib']}), numpy {m['numpy']}, pin {m['pin']}, opensim {m['opensim']}. "
+        f"`OPENBLAS_NUM_THREADS=1`. Load average (1, 5, 15 min) at start {la(res['load_average_start'])}, "
+        f"at end {la(res['load_average_end'])}: the machine is shared, so read medians and the min–max spread.",
+        "",
+        "Model: the 33-body, 44-DOF humanoid of `gaitjax.testing.models` (26 revolute + 6 universal joints, "
+        "free base; 138 natural coordinates), synthetic gait-like motion at 100 Hz with 5 mm noise. "
+        "Consistency = Newton–Raphson projection + velocities + accelerations (`consistent_kinematics`); "
+        "ID = `inverse_dynamics` (multipliers, driver moments, every reaction, base residual; tree path). "
+        "Times are µs per frame, median (min–max) of whole-trial calls after compilation. Compile = first "
+        "call − median steady call. Peak = the process's peak RSS (each row is its own process).",
+        "",
+        "| frames | XLA flags | consistency µs/frame | compile s | ID µs/frame | compile s | NumPy µs/frame† "
+        "| NumPy ÷ gaitjax | Pinocchio RNEA µs/frame | gaitjax ID ÷ RNEA | peak RSS MB |",
+        "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in res["runs"]:
+        if r.get("status") != "ok":
+            lines.append(f"| {r['frames']} | {r['flags']} | {r['status']} |||||||||")
+            continue
+        n, c, d, p = r["frames"], r["consistency"], r["dynamics"], r["pinocchio"]
+        npy = r.get("numpy")
+        np_cell = f"{npy['per_frame']['median'] * 1e6:,.0f} (mean {npy['mean_per_frame_s'] * 1e6:,.0f})" if npy else "–"
+        ratio = f"{npy['extrapolated_trial_s'] / c['run']['median']:.1f}×" if npy else "–"
+        lines.append(
+            f"| {n:,} | {r['flags']} | {_us(c['run'], n)} | {c['compile_s']:.1f} | {_us(d['run'], n)} | "
+            f"{d['compile_s']:.1f} | {np_cell} | {ratio} | {_us(p['run'], n)} | "
+            f"{d['run']['median'] / p['run']['median']:.1f}× | {r['peak_rss_mb']:,.0f} |")  # fmt: skip
+    ok = [r for r in res["runs"] if r.get("status") == "ok"]
+    if ok:
+        npy = next((r["numpy"] for r in ok if "numpy" in r), None)
+        lines += [
+            "",
+            f"† NumPy: `benchmarks/numpy_kinematics.py`, the same algorithm a frame at a time, timed on "
+            f"{npy['frames_timed'] if npy else 0} evenly spaced frames of each trial and extrapolated per frame "
+            "(median and mean per frame; the ratio uses the mean × frames against gaitjax's median trial time). "
+            "It agrees with gaitjax (max|Δ| ÷ max|gaitjax| per frame) to "
+            + ", ".join(f"{k} {max(r['numpy']['max_rel_diff'][k] for r in ok if 'numpy' in r):.0e}"
+                        for k in ("q", "qd", "qdd"))
+            + " (q̈: its γ is a central second difference, inexact where it straddles a spline knot). "
+            "Pinocchio: `pin.rnea` in a Python loop over the frames of the exact motion, external wrench on the "
+            "hand prepared beforehand; it returns driver moments and the base wrench, not the intersegmental "
+            "reactions gaitjax also reports. gaitjax's driver moments on the same exact motion agree with it to "
+            f"{max(r['pinocchio']['max_rel_diff_driver_moments'] for r in ok):.1e} (relative, max over frames).",
+            "",
+        ] if npy else [""]  # fmt: skip
+    lines += ["## Targets (issue 8)", "", "| target | XLA flags | value | met? |", "|---|---|---:|---|"]
+    names = {"speedup_vs_numpy_1000": ("≥ 10× faster than NumPy per frame, 1,000 frames", "{:.1f}×"),
+             "compile_s": ("compile ≤ 5 s (consistency + ID)", "{:.1f} s"),
+             "peak_mb_10000": ("10,000 frames within 2 GB peak RSS", "{:,.0f} MB")}  # fmt: skip
+    for label, row in res["targets"].items():
+        for key, value in row.items():
+            text, fmt = names[key]
+            lines.append(f"| {text} | {label} | {fmt.format(value['value'])} | {'met' if value['met'] else 'MISSED'} |")
+    lines += ["", "## Where the time goes", "",
+              "First-call time split by JAX's monitoring events (trace → lower to StableHLO → XLA compile), "
+              "and the size of the optimized XLA program (characters of HLO text; XLA's flop estimate).", "",
+              "| frames | XLA flags | stage | trace s | lower s | XLA compile s | steady run s | HLO chars | GFLOP |",
+              "|---:|---|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for r in ok:
+        for stage in ("consistency", "dynamics"):
+            s = r[stage]
+            lines.append(f"| {r['frames']:,} | {r['flags']} | {stage} | {s['split_s']['trace']:.2f} | "
+                         f"{s['split_s']['lower']:.2f} | {s['split_s']['xla_compile']:.2f} | "
+                         f"{s['run']['median']:.3f} | {s['program']['hlo_chars']:,} | "
+                         f"{s['program']['flops'] / 1e9:.2f} |")  # fmt: skip
+    for label in FLAG_SETS:
+        size = {r["frames"]: r["consistency"] for r in ok if r["flags"] == label}
+        if 1000 in size and 10000 in size:
+            a, b = size[1000], size[10000]
+            lines += ["", f"{label}: consistency per frame at 10,000 frames is "
+                      f"{b['run']['median'] / a['run']['median'] / 10:.1f}× its 1,000-frame figure, while XLA's flop "
+                      f"estimate grows {b['program']['flops'] / a['program']['flops']:.1f}× for 10× the frames and "
+                      f"the Newton iterations stay ≤ {b['max_iterations']}."]  # fmt: skip
+    o = res["opensim"]
+    lines += ["", "## OpenSim", ""]
+    if o.get("status") == "ok":
+        lines.append(f"OpenSim {o['version']}, model `{Path(o['model']).name}`, bundled subject01 walk "
+                     f"({o['frames']} frames): InverseKinematicsTool {o['ik_s']:.2f} s "
+                     f"({o['ik_s'] / o['frames'] * 1e3:.1f} ms/frame), InverseDynamicsTool {o['id_s']:.2f} s "
+                     f"({o['id_s'] / o['frames'] * 1e3:.1f} ms/frame); "
+                     f"peak RSS {o['peak_rss_mb']:,.0f} MB.")  # fmt: skip
+    else:
+        lines.append(f"OpenSim {o.get('version', '')}: {o['status']}.")
+    b = res["bundled_trial"]
+    lines += ["", "## Bundled trial through the whole-body pipeline", ""]
+    if b.get("status") == "ok":
+        stages = ", ".join(f"{k} {v:.2f} s" for k, v in b["stages_s"].items())
+        lines.append(f"`gaitjax.pipeline.analyze_trial` on the OpenSim subject01 walk ({b['frames']} frames, "
+                     f"height {b['height_m_assumed']} m assumed): {b['total_s']:.1f} s including compilation "
+                     f"({stages}); peak RSS {b['peak_rss_mb']:,.0f} MB.")  # fmt: skip
+    else:
+        lines.append(f"{b['status']}.")
+    return "\n".join(lines) + "\n"
