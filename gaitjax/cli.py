@@ -168,8 +168,12 @@ def _guess_map(trial):
 
     for name in BUILTIN_MAPS:
         m = builtin_map(name)
-        if {m.resolve(n, trial.names) for n in m.markers()} <= set(trial.names):
-            return m
+        try:
+            for n in m.markers():
+                trial.index(m.resolve(n, trial.names))
+        except KeyError:  # a MarkerError: absent or repeated
+            continue
+        return m
     raise ValueError(
         f"{trial.source}: unknown marker set (none of the bundled maps {', '.join(BUILTIN_MAPS)} finds all its "
         "markers there); write a marker map for it and pass --marker-map MAP.toml"
@@ -201,16 +205,14 @@ def _analyze(args: argparse.Namespace) -> int:
         else:
             if not args.forces or args.mass is None or args.height is None:
                 raise ValueError("--markers needs --forces, --mass and --height too")
-            if args.model != "whole-body":
-                raise ValueError("lab trials run through the whole-body model; the sagittal model runs "
-                                 "--example isb-running")  # fmt: skip
             markers = _read_markers(args.markers, args.up)
             plates = _read_forces(args.forces, args.up or markers.up.lstrip("+-"))
             static = _read_markers(args.static, args.up) if args.static else None
             marker_map = load_marker_map(args.marker_map) if args.marker_map else _guess_map(markers)
             mass, height = args.mass, args.height
         result = analyze_trial(markers, plates, marker_map=marker_map, static=static, mass=mass, height=height,
-                               segments=args.segments, progress=_progress(start))  # fmt: skip
+                               model=args.model, side=args.side, segments=args.segments,
+                               progress=_progress(start))  # fmt: skip
         paths = write_outputs(result, args.out)
     except (ValueError, KeyError, RuntimeError) as e:  # every gaitjax input error is one of these
         print(f"gaitjax analyze: {e}", file=sys.stderr)
@@ -220,9 +222,11 @@ def _analyze(args: argparse.Namespace) -> int:
     print(f"cut-off {result.cutoff:.2f} Hz (markers and plates); max |Φ| before / after projection: "
           "{before_projection:.3e} / {after_projection:.3e}".format(**s["max_constraint_violation"]))
     pf = c["peak_plantarflexor_moment_nm_per_kg"]
-    print(f"peak plantarflexor moment: right {pf['r']:.2f}, left {pf['l']:.2f} N·m/kg")
+    print("peak plantarflexor moment: " + ", ".join(f"{'right' if s == 'r' else 'left'} {v:.2f}"
+                                                    for s, v in pf.items()) + " N·m/kg")  # fmt: skip
     v = c["vertical_residual_force"]
-    print(f"vertical base residual force: peak {v['peak_n']:.0f} N ({100 * v['peak_body_weight']:.0f} % of body "
+    what = "vertical base residual force" if result.subject["model"] == "whole-body" else "hip's vertical load"
+    print(f"{what}: peak {v['peak_n']:.0f} N ({100 * v['peak_body_weight']:.0f} % of body "
           f"weight), RMS {v['rms_n']:.0f} N")
     print(f"wrote {len(paths)} files to {args.out} in {time.perf_counter() - start:.1f} s")
     return 0
@@ -250,7 +254,9 @@ def main(argv: list[str] | None = None) -> int:
     analyze.add_argument("--markers", help="marker file: .c3d, .trc or .csv")
     analyze.add_argument("--forces", help="force file: .c3d (its plates), OpenSim .mot (with its .xml), or .csv")
     analyze.add_argument("--static", help="static (standing) trial for the marker map's clusters")
-    analyze.add_argument("--model", choices=["whole-body", "sagittal"], default="whole-body")
+    analyze.add_argument("--model", choices=["whole-body", "sagittal"], default="whole-body",
+                         help="the 33-body model, or one sagittal leg (lower-body marker sets)")
+    analyze.add_argument("--side", choices=["r", "l"], default="r", help="the leg of the sagittal model")
     analyze.add_argument("--marker-map", help="TOML marker map, or a bundled map's name")
     analyze.add_argument("--segments", help="TOML file of measured segment properties")
     analyze.add_argument("--mass", type=float, help="subject mass, kg")

@@ -62,7 +62,7 @@ from .landmarks import MarkerMap, anatomical_points
 from .models import sagittal_leg, whole_body
 from .models.anthropometry import load_overrides
 from .models.whole_body import SEGMENTS as WB_SEGMENTS
-from .models.whole_body import whole_body_topology
+from .models.whole_body import standing_points, whole_body_topology
 from .signal import GapError, fill_gaps
 from .signal import butterworth_lowpass, residual_analysis, resample
 from .signal.residual import SEARCH_RANGES
@@ -339,8 +339,9 @@ def analyze_sagittal(
 
 def facing_axis(points: Mapping[str, np.ndarray], up: str) -> str:
     """The signed horizontal lab axis (``"+x"``, ``"-y"``, …) nearest to where the feet point:
-    the mean heel → toe direction of both feet over the trial (overground or treadmill alike)."""
-    d = sum(np.nanmean(points[f"toe_{s}"] - points[f"heel_{s}"], axis=0) for s in "rl")
+    the mean heel (or ankle) → toe direction of both feet over the trial (overground or
+    treadmill alike)."""
+    d = sum(np.nanmean(points[f"toe_{s}"] - points.get(f"heel_{s}", points[f"ankle_{s}"]), axis=0) for s in "rl")
     d[np.argmax(np.abs(axis_vector(up)))] = 0.0
     k = int(np.argmax(np.abs(d)))
     return ("+" if d[k] >= 0 else "-") + "xyz"[k]
@@ -403,6 +404,8 @@ def analyze_trial(
     mass: float,
     height: float,
     static: MarkerTrial | None = None,
+    model: str = "whole-body",
+    side: str = "r",
     segments=None,
     cutoff: str | float = "residual",
     same_cutoff: bool = True,
@@ -410,7 +413,8 @@ def analyze_trial(
     max_gap: float = 0.2,
     progress=None,
 ) -> Result:
-    """A lab trial through the whole-body model: markers and force plates → joint moments.
+    """A lab trial through the whole-body model (or one sagittal leg): markers and force
+    plates → joint moments.
 
     **Arguments:**
     - `trial`: the movement trial's markers (`gaitjax.io`); `plates`: each plate's reactions
@@ -418,6 +422,9 @@ def analyze_trial(
       per-foot reactions of a ``.mot``).
     - `marker_map`: markers → the model's 25 points (`gaitjax.landmarks`); `static`: the
       standing trial the map's clusters are calibrated on.
+    - `model`: ``"whole-body"`` (`gaitjax.models.whole_body`) or ``"sagittal"``
+      (`gaitjax.models.sagittal_leg` of `side`, on the points' projection onto the sagittal
+      plane: for lower-body marker sets).
     - `mass` (kg), `height` (m): the subject; `segments`: measured segment properties (TOML
       path or mapping, `gaitjax.models.anthropometry`) replacing de Leva's. Segment lengths
       not given are the trial averages of the anatomical points.
@@ -427,14 +434,22 @@ def analyze_trial(
       frames from the first to the last in which every marker the map needs is seen.
     - `progress`: called with each stage's name as it starts, or ``None``.
 
-    **Returns:** a `Result` for both sides (``"r"``, ``"l"``), in the model's lab axes: y up,
-    x the horizontal file axis the feet point along (`facing_axis`), z to the right.
+    **Returns:** a `Result` for both sides (``"r"``, ``"l"``; the sagittal model: `side`), in
+    the model's lab axes: y up, x the horizontal file axis the feet point along
+    (`facing_axis`), z to the right.
     """
+    if model not in ("whole-body", "sagittal"):
+        raise ValueError(f"model must be 'whole-body' or 'sagittal', got {model!r}")
     timings: dict[str, float] = {}
     if progress is not None:
         progress("condition markers")
     start = time.perf_counter()
-    needed = [marker_map.resolve(n, trial.names) for n in marker_map.markers()]
+    topology = whole_body_topology() if model == "whole-body" else sagittal_leg(side)
+    feet_points = [f"{n}_{s}" for s in "rl" for n in ("heel", "toe", "ankle")
+                   if model == "whole-body" or n != "heel"]  # fmt: skip
+    wanted = tuple(dict.fromkeys((*topology.point_names, *feet_points)))
+    in_map = marker_map.markers() if model == "whole-body" else marker_map.markers(points=wanted)
+    needed = [marker_map.resolve(n, trial.names) for n in in_map]
     lab, first, dropped = _prepare(trial, needed, max(1, int(round(max_gap * trial.rate))))
     t, fs = lab.t, lab.rate
     cols = [lab.index(n) for n in needed]
@@ -448,8 +463,8 @@ def analyze_trial(
     if progress is not None:
         progress("anatomical points")
     start = time.perf_counter()
-    topology = whole_body_topology()
-    landmarks = anatomical_points(marker_map, lab, static=static, names=topology.point_names)
+    landmarks = anatomical_points(marker_map, lab, static=static, names=wanted,
+                                  vectors=model == "whole-body")  # fmt: skip
     forward = facing_axis(landmarks.points, lab.up)
     R = lab_rotation(lab.up, forward, "y")
     landmarks = replace(landmarks, points={n: p @ R.T for n, p in landmarks.points.items()},
@@ -462,30 +477,65 @@ def analyze_trial(
     plate_rate = min(p.rate for p in plates)
     fc_plate = fc if same_cutoff else plate_rate / 4
     at_frames = [resample_reactions(p, t, cutoff=fc_plate, what=lab.source) for p in plates]
-    feet = {side: np.stack([points[f"{n}_{s}"] for n in ("heel", "toe", "ankle")], axis=1)
-            for side, s in (("right", "r"), ("left", "l"))}  # fmt: skip
+    feet = {name: np.stack([points[p] for p in feet_points if p.endswith(f"_{s}")], axis=1)
+            for name, s in (("right", "r"), ("left", "l"))}  # fmt: skip
     reactions = assign_plates(at_frames, feet)
-    ground = {s: (reactions[side].force, reactions[side].moment()) for side, s in (("right", "r"), ("left", "l"))}
-    lengths = _segment_lengths(points)
-    wb = whole_body(height, mass, _subject_segments(segments, lengths))
-    origin = np.zeros((len(t), 3))
-    loads = make_loads(topology, {f"ground_{s}": Load(f"foot_{s}", force=f, point=origin, moment=m)
-                                  for s, (f, m) in ground.items()})  # fmt: skip
+    ground = {s: (reactions[name].force, reactions[name].moment()) for name, s in (("right", "r"), ("left", "l"))}
     timings["ground_reactions"] = time.perf_counter() - start
 
-    model, inertia, kin, variants, dynamics = _kinematics_and_dynamics(
-        topology, points | landmarks.vectors, t, lambda _: wb.inertia, lambda _: loads, timings, progress)
-    theta = np.asarray(jax.vmap(lambda q: driver_values(model, q))(kin.q))
+    start = time.perf_counter()
+    if model == "whole-body":
+        lengths = _segment_lengths(points)
+        wb = whole_body(height, mass, _subject_segments(segments, lengths))
+        inertia, sides, data = wb.inertia, "rl", points | landmarks.vectors
+    else:  # the leg's points on the sagittal plane z = 0
+        data = {n: points[n] * np.array([1.0, 1.0, 0.0]) for n in topology.point_names}
+        lengths = {seg: float(np.mean(np.linalg.norm(data[b] - data[a], axis=1)))
+                   for seg, (a, b) in _sagittal_segment_points(side).items()}  # fmt: skip
+        inertia, sides = _body_inertia(topology, _sagittal_segments(height, mass, side, segments, lengths)), side
+    origin = np.zeros((len(t), 3))
+    loads = make_loads(topology, {f"ground_{s}": Load(f"foot_{s}", force=ground[s][0], point=origin,
+                                                      moment=ground[s][1]) for s in sides})  # fmt: skip
+    timings["model"] = time.perf_counter() - start
+
+    calibrated, inertia, kin, variants, dynamics = _kinematics_and_dynamics(
+        topology, data, t, lambda _: inertia, lambda _: loads, timings, progress)
+    angles = None
+    if model == "whole-body":
+        angles = wb.anatomical(np.asarray(jax.vmap(lambda q: driver_values(calibrated, q))(kin.q)))
+    joints = {s: (_whole_body_joints(s) if model == "whole-body" else _sagittal_joints(s)) for s in sides}
     subject = {
-        "model": "whole-body", "markers": lab.source, "static": static.source if static is not None else None,
+        "model": model, "markers": lab.source, "static": static.source if static is not None else None,
         "forces": sorted({p.source for p in plates}), "marker_map": marker_map.source, "mass_kg": float(mass),
         "height_m": float(height), "facing_axis_in_file": forward, "frames_used": [first, first + len(t) - 1],
         "frames_dropped": dropped, "segment_lengths_m": lengths,
     }  # fmt: skip
-    result = Result(t, fc, fc_plate, analysis, points, ground, model, inertia, kin, variants, dynamics,
-                    {s: _whole_body_joints(s) for s in "rl"}, subject, landmarks=landmarks,
-                    angles=wb.anatomical(theta), timings=timings)  # fmt: skip
+    result = Result(t, fc, fc_plate, analysis, points, {s: ground[s] for s in sides}, calibrated, inertia, kin,
+                    variants, dynamics, joints, subject, landmarks=landmarks, angles=angles,
+                    timings=timings)  # fmt: skip
     return replace(result, checks=_lab_checks(result, reactions, mass))
+
+
+def _sagittal_segment_points(side: str) -> dict[str, tuple[str, str]]:
+    """The sagittal leg's bodies and their two points (proximal, distal)."""
+    return {f"thigh_{side}": (f"hip_{side}", f"knee_{side}"), f"shank_{side}": (f"knee_{side}", f"ankle_{side}"),
+            f"foot_{side}": (f"ankle_{side}", f"toe_{side}")}  # fmt: skip
+
+
+def _sagittal_segments(height: float, mass: float, side: str, segments, lengths: Mapping[str, float]) -> dict:
+    """Planar segment data of the sagittal leg from de Leva (`gaitjax.models.whole_body`) at the
+    measured `lengths`, with `segments` overrides. The foot body runs ankle → toe: its centre
+    of mass is de Leva's (on the heel → toe line) projected onto that line."""
+    wb_lengths = {f"{seg}_{side}": lengths[f"{seg}_{side}"] for seg in ("thigh", "shank")}
+    wb = whole_body(height, mass, _subject_segments(segments, wb_lengths))
+    P = standing_points(height, load_overrides(_subject_segments(segments, wb_lengths), WB_SEGMENTS))
+    out = {}
+    for body, (a, b) in _sagittal_segment_points(side).items():
+        seg = wb.segments[body]
+        axis = P[b] - P[a]
+        out[body] = {"mass": seg.mass, "inertia": float(seg.inertia[2, 2]), "length": lengths[body],
+                     "com": float(np.clip((seg.com - P[a]) @ axis / (axis @ axis), 0.0, 1.0))}  # fmt: skip
+    return out
 
 
 def _lab_checks(result: Result, reactions, mass: float) -> dict:
@@ -493,7 +543,9 @@ def _lab_checks(result: Result, reactions, mass: float) -> dict:
     marker estimates, clusters' rigidity, segment lengths against the static trial, plates,
     the plantarflexor peak and the vertical base residual."""
     k, lm = result.kinematics, result.landmarks
-    dist = {n: np.linalg.norm(np.asarray(k.point(n)) - lm.points[n], axis=1) for n in lm.points}
+    names = k.topology.point_names
+    dist = {n: np.linalg.norm(np.asarray(k.point(n)) - result.variants["nonconsistent"].point(n), axis=1)
+            for n in names}  # fmt: skip
     checks = {
         "consistent_vs_estimated_point_mm": {
             n: {"rms": float(1e3 * np.sqrt(np.mean(d**2))), "max": float(1e3 * d.max())} for n, d in dist.items()
@@ -503,7 +555,7 @@ def _lab_checks(result: Result, reactions, mass: float) -> dict:
                    for c in reactions.contacts],  # fmt: skip
         "plates_untouched": list(reactions.untouched),
     }
-    if lm.static_points:
+    if lm.static_points and result.subject["model"] == "whole-body":
         sp = lm.static_points
         checks["segment_length_trial_minus_static_mm"] = {
             seg: float(1e3 * (L - np.linalg.norm(np.mean([sp[n] for n in b], 0) - np.mean([sp[n] for n in a], 0))))
@@ -511,7 +563,8 @@ def _lab_checks(result: Result, reactions, mass: float) -> dict:
             if all(n in sp for n in a + b)
         }  # fmt: skip
     m = {s: result.joint_moments("consistent", s) for s in result.sides}
-    checks["peak_plantarflexor_moment_nm_per_kg"] = {s: float(np.max(-m[s]["ankle"]) / mass) for s in m}
+    checks["peak_plantarflexor_moment_nm_per_kg"] = {
+        s: float(np.max(result.joints[s]["ankle"][1] * m[s]["ankle"]) / mass) for s in m}
     fy = np.asarray(result.dynamics["consistent"].base_force)[:, 1]
     checks["vertical_residual_force"] = {"peak_n": float(np.max(np.abs(fy))), "rms_n": float(np.sqrt(np.mean(fy**2))),
                                          "peak_body_weight": float(np.max(np.abs(fy)) / (9.81 * mass))}  # fmt: skip

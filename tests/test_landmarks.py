@@ -420,12 +420,6 @@ def test_plug_in_gait_map_on_bmc_gait_hips_and_feet():
     assert np.all(lm.points["hip_r"][:, 2] > lm.points["toe_r"][:, 2] + 0.5)  # z up
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BMC_Gait.c3d labels lateral and medial knee/ankle markers both RKNE/RANK (LKNE/LANK), told "
-    "apart only by their descriptions; MarkerTrial.index refuses duplicated labels and a marker map cannot "
-    "name a column or a description, so the bundled Plug-in-Gait map finds no knee or ankle there",
-)
 def test_plug_in_gait_map_on_bmc_gait_knees_and_ankles():
     trial = read_c3d(str(C3D / "BMC_Gait.c3d")).markers
     m = builtin_map("plug-in-gait-lower")
@@ -433,3 +427,6 @@ def test_plug_in_gait_map_on_bmc_gait_knees_and_ankles():
     names = [f"{j}_{s}" for j in ("hip", "knee", "ankle", "toe") for s in "rl"]
     lm = anatomical_points(m, lab, names=names)
     _check_lower_limb(lm, lab, "VSAC", trial.up)
+    # The repeated labels resolve to the lateral markers, found here by their descriptions.
+    for point, description in (("knee_r", "R.Knee"), ("ankle_l", "L.Ankle")):
+        np.testing.assert_array_equal(lm.points[point], lab.positions[:, lab.descriptions.index(description)])

@@ -155,7 +155,14 @@ class MarkerTrial:
     descriptions: tuple[str, ...] = ()
 
     def index(self, name: str) -> int:
-        """Column of a marker; `MarkerError` if it is absent or appears more than once."""
+        """Column of a marker; `MarkerError` if it is absent or appears more than once. A label
+        the file repeats is named by its occurrence: ``"RKNE#2"`` is the second ``RKNE``."""
+        label, _, k = name.rpartition("#")
+        if label and k.isdigit() and name not in self.names:
+            cols = [i for i, n in enumerate(self.names) if n == label]
+            if not 1 <= int(k) <= len(cols):
+                raise MarkerError(f"{self.source} has {len(cols)} marker(s) labelled {label!r}, not a #{k}.")
+            return cols[int(k) - 1]
         cols = [i for i, n in enumerate(self.names) if n == name]
         if not cols:
             raise MarkerError(
@@ -165,7 +172,7 @@ class MarkerTrial:
             desc = [self.descriptions[i] if self.descriptions else "" for i in cols]
             raise MarkerError(
                 f"marker {name!r} appears {len(cols)} times in {self.source} (columns "
-                f"{cols}, described as {desc}); pick one with positions[:, column]."
+                f"{cols}, described as {desc}); name one as {name}#1 … {name}#{len(cols)} (e.g. in the marker map)."
             )
         return cols[0]
 

@@ -118,26 +118,47 @@ class MarkerMap:
 
     def resolve(self, marker: str, names) -> str:
         """The name under which a trial with marker `names` holds `marker`: itself, else its
-        first alias present (else `marker`, for the caller's error)."""
-        return next((a for a in (marker, *self.aliases.get(marker, ())) if a in names), marker)
+        first alias the trial holds once (``"RKNE#1"``: the first of a repeated label), else
+        `marker` (for the caller's error)."""
+        names = list(names)
 
-    def markers(self, static: bool = False) -> tuple[str, ...]:
-        """Every marker the movement trial (or, with `static`, the static trial) must hold."""
+        def once(a: str) -> bool:
+            label, _, k = a.rpartition("#")
+            return names.count(a) == 1 or (bool(label) and k.isdigit() and 1 <= int(k) <= names.count(label))
+
+        return next((a for a in (marker, *self.aliases.get(marker, ())) if once(a)), marker)
+
+    def markers(self, static: bool = False, points=None) -> tuple[str, ...]:
+        """Every marker the movement trial (or, with `static`, the static trial) must hold for
+        the map's points — or only for `points` (names) and what they are built from — and its
+        vectors (all of them when `points` is ``None``)."""
+        rules = self.rules if points is None else self._closure(points)
         out: dict[str, None] = {}
-        for r in self.rules.values():
+        for r in rules.values():
             on_static = bool(r.cluster)
             if static:
                 if on_static:
                     out |= dict.fromkeys(self._definition_markers(r)) | dict.fromkeys(r.cluster)
             else:
                 out |= dict.fromkeys(r.cluster if on_static else self._definition_markers(r))
-        for v in self.vectors.values():
+        for v in self.vectors.values() if points is None else ():
             ends = tuple(n for n in v.start + v.end if n not in self.rules)
             if static and v.cluster:
                 out |= dict.fromkeys(ends + v.cluster)
             elif not static:
                 out |= dict.fromkeys(v.cluster or ends)
         return tuple(out)
+
+    def _closure(self, points) -> dict[str, PointRule]:
+        """The rules of `points` and of the points their `between` operands name."""
+        out: dict[str, PointRule] = {}
+        todo = [n for n in points if n in self.rules]
+        while todo:
+            n = todo.pop()
+            if n not in out:
+                out[n] = self.rules[n]
+                todo += [m for op in out[n].operands for m in op if m in self.rules]
+        return out
 
     def _definition_markers(self, r: PointRule) -> tuple[str, ...]:
         if r.kind == "between":

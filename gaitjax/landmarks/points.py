@@ -81,6 +81,7 @@ def anatomical_points(
     *,
     static: MarkerTrial | None = None,
     names: Sequence[str] | None = None,
+    vectors: bool = True,
 ) -> Landmarks:
     """The points `names` (default: every point of the map) of `trial` by `marker_map`.
 
@@ -90,6 +91,7 @@ def anatomical_points(
     - `static`: the static (standing) trial, in the same lab axes; required when the map has
       clusters.
     - `names`: the model's points; each must be defined by the map.
+    - `vectors`: also evaluate the map's `[vectors]`.
 
     **Returns:** `Landmarks`. **Raises:** `MarkerMapError` (a point the model needs is not in the
     map; a static trial is needed but missing), `MarkerError` (a marker the map names is not in
@@ -149,8 +151,8 @@ def anatomical_points(
         return points[n]
 
     out = {n: at_trial(n) for n in names}
-    vectors = {}
-    for n, v in marker_map.vectors.items():
+    found = {}
+    for n, v in marker_map.vectors.items() if vectors else ():
         if v.cluster:
             ends = [_operand(op, still, at_static, n)[0] for op in (v.start, v.end)]
             try:
@@ -161,7 +163,7 @@ def anatomical_points(
             d = np.einsum("tij,j->ti", R, ends[1] - ends[0])
         else:
             d = _operand(v.end, moving, at_trial, n) - _operand(v.start, moving, at_trial, n)
-        vectors[n] = d / np.linalg.norm(d, axis=1, keepdims=True)
+        found[n] = d / np.linalg.norm(d, axis=1, keepdims=True)
     if still is not None:  # every point also on the static trial, to compare (missing markers: skipped)
         for n in marker_map.rules:
             try:
@@ -170,4 +172,4 @@ def anatomical_points(
                 continue
     calibration = {n: c.point for n, c in clusters.items()}
     sp = {n: v[0] for n, v in static_points.items()}
-    return Landmarks(out, vectors, calibration, clusters, rms, sp)
+    return Landmarks(out, found, calibration, clusters, rms, sp)
