@@ -391,7 +391,7 @@ def _subject_segments(segments, lengths: Mapping[str, float]) -> dict:
     given = {} if segments is None else load_overrides(segments, WB_SEGMENTS)
     table: dict[str, dict] = {seg: {"length": L} for seg, L in lengths.items()}
     for seg, o in given.items():
-        table[seg] |= {k: v for k, v in vars(o).items() if v is not None}
+        table.setdefault(seg, {}).update({k: v for k, v in vars(o).items() if v is not None})
     return {"segments": {seg: {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
                          for seg, d in table.items()}}  # fmt: skip
 
