@@ -1,0 +1,177 @@
+"""Gradient-based fitting with any optax optimizer, inside bounds, with a report.
+
+The optimizer sees the parameters in scaled units ``z = (p − p_ref) / s`` (`FitProblem.scales`:
+1 cm for lengths and offsets, 0.01 rad for angles, 10 % of the table for masses …), so that one
+learning rate suits every kind. After each step the parameters are projected back into the
+bounds. A step whose objective is not finite, or exceeds `diverge` times the starting value,
+stops the fit: the report says so and keeps the original parameters.
+
+```python
+report = fit(problem, steps=300)                             # Adam, cosine-decayed
+report = fit(problem, optimizer=optax.lbfgs(), steps=50)     # or any optax optimizer
+print(report.summary()); model, inertia = problem.apply(report.params)
+```
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from .objective import TERMS, FitProblem, _terms_jit, _value_and_grad
+from .parameters import Bounds, Parameters
+
+__all__ = ["FitReport", "fit", "default_optimizer"]
+
+
+@dataclass(frozen=True)
+class FitReport:
+    """What a fit did.
+
+    **Fields:**
+    - `params0`: the parameters as given; `start`: them projected into the bounds (the fit's
+      starting point); `params`: the best iterate (the lowest objective), or `params0` when
+      the fit diverged.
+    - `history` `(k,)`: the objective at every iterate evaluated, `start` first.
+    - `terms0`, `terms`: each weighted term (`TERMS`) at `start` and at `params`.
+    - `status`: ``converged`` (the objective changed by less than `rtol` for `patience`
+      steps), ``max_steps`` or ``diverged``; `message` says why in words.
+    - `projected` `(k − 1,)`: entries moved back into the bounds after each step;
+      `initial_projected`: entries of `params0` outside the bounds.
+    """
+
+    params0: Parameters
+    start: Parameters
+    params: Parameters
+    history: np.ndarray
+    terms0: dict[str, float]
+    terms: dict[str, float]
+    status: str
+    message: str
+    projected: np.ndarray
+    initial_projected: int
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+    @property
+    def steps(self) -> int:
+        return len(self.history) - 1
+
+    @staticmethod
+    def shares(terms: dict[str, float]) -> dict[str, float]:
+        """Each term's fraction of the objective."""
+        total = sum(terms.values())
+        return {k: v / total if total else 0.0 for k, v in terms.items()}
+
+    def summary(self) -> str:
+        """A few lines for a terminal: status, objective and term shares before and after."""
+        before, after = self.shares(self.terms0), self.shares(self.terms)
+        lines = [f"fit {self.status} after {self.steps} steps: {self.message}",
+                 f"objective {sum(self.terms0.values()):.6g} → {sum(self.terms.values()):.6g}"]
+        lines += [f"  {k:9s} {self.terms0[k]:12.6g} ({100 * before[k]:5.1f} %) → {self.terms[k]:12.6g} "
+                  f"({100 * after[k]:5.1f} %)" for k in TERMS]
+        if self.initial_projected or self.projected.sum():
+            lines.append(f"bounds: {self.initial_projected} starting entries and "
+                         f"{int(self.projected.sum())} entries over {int((self.projected > 0).sum())} "
+                         "steps projected back")
+        return "\n".join(lines)
+
+
+def default_optimizer(steps: int) -> optax.GradientTransformation:
+    """Adam, learning rate 0.1 (scaled units: 1 mm for a length) decaying by a cosine to
+    10⁻³ over `steps`."""
+    return optax.adam(optax.cosine_decay_schedule(0.1, max(steps, 1), alpha=0.01))
+
+
+def _floats(terms) -> dict[str, float]:
+    return {k: float(v) for k, v in terms.items()}
+
+
+def fit(
+    problem: FitProblem,
+    params0: Parameters | None = None,
+    *,
+    optimizer: optax.GradientTransformation | None = None,
+    steps: int = 200,
+    bounds: Bounds | None = None,
+    rtol: float = 1e-9,
+    patience: int = 5,
+    diverge: float = 10.0,
+) -> FitReport:
+    """Minimize the objective of `problem` over its free parameters.
+
+    **Arguments:**
+    - `problem`: a `FitProblem`.
+    - `params0`: starting `Parameters` (default `problem.initial`, the table), with exactly
+      the problem's free kinds.
+    - `optimizer`: any optax `GradientTransformation` (default `default_optimizer(steps)`);
+      those needing ``value``, ``grad`` and ``value_fn`` (e.g. `optax.lbfgs`) receive them.
+    - `steps`: at most this many optimizer steps.
+    - `bounds`: `Bounds` on the parameters (default `problem.bounds()`).
+    - `rtol`, `patience`: converged when the relative change of the objective stays below
+      `rtol` for `patience` consecutive steps.
+    - `diverge`: stop (and keep `params0`) if the objective exceeds `diverge` × its starting
+      value or is not finite.
+
+    **Returns:** a `FitReport`.
+    """
+    params0 = problem.initial if params0 is None else params0
+    if params0.kinds != problem.free:
+        raise ValueError(f"params0 has kinds {params0.kinds} but the problem fits {problem.free}")
+    bounds = problem.bounds() if bounds is None else bounds
+    bounds.check(params0)
+    if not diverge > 1:
+        raise ValueError(f"diverge must be > 1, got {diverge}")
+    start, moved = bounds.project(params0)
+    optimizer = default_optimizer(steps) if optimizer is None else optimizer
+    ref, scale = problem.reference, problem.scales
+
+    def to_z(p):
+        return p.map(lambda _, v, r, s: (v - r) / s, ref, scale)
+
+    def to_p(z):
+        return z.map(lambda _, v, r, s: r + s * v, ref, scale)
+
+    extra = isinstance(optimizer, optax.GradientTransformationExtraArgs)
+
+    @jax.jit
+    def update(z, state, value, grad_p):
+        grad = grad_p.map(lambda _, g, s: g * s, scale)  # ∂J/∂z
+        kwargs = dict(value=value, grad=grad, value_fn=lambda zz: _terms_jit(problem, to_p(zz))[0]) if extra else {}
+        delta, state = optimizer.update(grad, state, z, **kwargs)
+        p, moved = bounds.project(to_p(optax.apply_updates(z, delta)))
+        return to_z(p), state, moved
+
+    z = to_z(start)
+    state = optimizer.init(z)
+    (value, terms0), grad = _value_and_grad(problem, start)
+    history, projected = [float(value)], []
+    best = (float(value), start, terms0)
+    status, message, calm = "max_steps", f"stopped after {steps} steps", 0
+    for _ in range(steps):
+        z, state, n = update(z, state, value, grad)
+        projected.append(int(n))
+        (value, terms), grad = _value_and_grad(problem, to_p(z))
+        v = float(value)
+        history.append(v)
+        finite = np.isfinite(v) and all(bool(jnp.isfinite(g).all()) for g in jax.tree.leaves(grad))
+        if not finite or v > diverge * history[0]:
+            status = "diverged"
+            message = (f"objective {v:.4g} at step {len(history) - 1} (start {history[0]:.4g}); "
+                       "original parameters kept — lower the learning rate or tighten the bounds")
+            break
+        if v < best[0]:
+            best = (v, to_p(z), terms)
+        calm = calm + 1 if abs(history[-2] - v) <= rtol * abs(v) else 0
+        if calm >= patience:
+            status, message = "converged", f"relative change below {rtol:g} for {patience} steps"
+            break
+    params, terms = (params0, terms0) if status == "diverged" else best[1:]
+    return FitReport(params0, start, params, np.array(history), _floats(terms0), _floats(terms), status, message,
+                     np.array(projected, dtype=int), int(moved))

@@ -1,0 +1,429 @@
+"""The fitting objective: the whole pipeline as one differentiable function of the parameters.
+
+For parameters ``p`` (`Parameters`), every trial runs measured points → unit vectors →
+driver histories ``θ(t)`` (cubic splines) → per frame, the consistent ``q*`` of
+``Φ(q, p, θ) = 0`` (implicit derivatives, `gaitjax.fitting.projection`) and ``q̇``, ``q̈`` →
+inverse dynamics → base residual force ``F`` and moment ``M``. Frames are `vmap`ped; trials of
+one subject (any number, any lengths) share the parameters and add up. The objective is
+
+    J(p) = w_track · mean |r(q*) + R d − r_meas|² / σ_p²      (points, over frames and points)
+         + w_force · mean |F|² / σ_F² + w_moment · mean |M|² / σ_M²   (over frames)
+         + w_prior · Σ ((p − p_ref) / s)²                     (over the fitted entries)
+
+with ``R d`` the point offsets (`Parameters.offsets`, zero if not fitted), ``p_ref`` the
+table (or the given reference) and ``s`` the per-kind `scales`, the same scales the optimizer
+sees parameters in (`gaitjax.fitting.fit`).
+
+```python
+trials = [make_trial(model.topology, points, t, loads) for points, t, loads in data]
+problem = fit_problem(model, trials, inertia=inertia, free=("lengths", "angles", "mass"))
+J, terms = problem.terms(problem.initial)          # value and each weighted term
+J, grad = problem.value_and_grad(problem.initial)  # d J / d p, a `Parameters`
+```
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from functools import lru_cache, partial
+from typing import Mapping, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..dynamics.inertia import BodyInertia
+from ..dynamics.inverse import _run as _inverse_dynamics
+from ..dynamics.loads import Loads, no_loads
+from ..dynamics.mass import body_kinds
+from ..kinematics.consistency import _require_x64, _times
+from ..kinematics.constraints import base_frame, driver_values
+from ..kinematics.measure import check_vectors, measured_coordinates, stack_points
+from ..kinematics.solve import resolve_method
+from ..model import Model, Topology
+from ..signal.spline import fit_spline
+from .parameters import KINDS, Bounds, Parameters
+from .projection import frame_kinematics
+
+__all__ = ["Trial", "Weights", "FitProblem", "make_trial", "fit_problem", "TERMS"]
+
+TERMS = ("tracking", "force", "moment", "prior")
+
+
+# ---------------------------------------------------------------------- inputs
+@dataclass(frozen=True)
+class Trial:
+    """One trial's data, checked (build with `make_trial`).
+
+    **Fields:** `t` `(T,)`; `points` `(T, P, 3)` measured points (m); `vectors` `(T, V, 3)` the
+    measured unit vectors flagged in static `given` (zero elsewhere); `loads` `Loads` or
+    ``None`` (gravity only)."""
+
+    t: jax.Array
+    points: jax.Array
+    vectors: jax.Array
+    loads: Loads | None
+    given: tuple[bool, ...] = field(default=())
+
+
+jax.tree_util.register_dataclass(Trial, data_fields=["t", "points", "vectors", "loads"], meta_fields=["given"])
+
+
+def make_trial(topology: Topology, points: Mapping[str, np.ndarray], t, loads: Loads | None = None) -> Trial:
+    """A `Trial` from name → `(T, 3)` trajectories (as `consistent_kinematics` takes them) and
+    optional `Loads` of the same frames (`gaitjax.dynamics.make_loads`)."""
+    _require_x64()
+    P, V, given = stack_points(topology, points)
+    t = _times(t, P.shape[0])
+    _, flags = measured_coordinates(topology, jnp.asarray(P), jnp.asarray(t), jnp.asarray(V), given)
+    check_vectors(topology, np.asarray(flags))
+    if loads is not None and loads.n_frames != len(t):
+        raise ValueError(f"the loads have {loads.n_frames} frames but the points {len(t)}")
+    return Trial(jnp.asarray(t), jnp.asarray(P), jnp.asarray(V), loads, given)
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Weights ``w`` and scales ``σ`` of the objective's terms (module docstring).
+
+    **Fields:** `tracking`, `force`, `moment`, `prior` (dimensionless, ≥ 0; a zero weight
+    drops its term, and zero `force` and `moment` skip the dynamics altogether);
+    `point_scale` ``σ_p`` (m); `force_scale` ``σ_F`` (N; ``None``: 5 % of the subject's
+    weight) and `moment_scale` ``σ_M`` (N·m; ``None``: ``σ_F × 0.1 m``)."""
+
+    tracking: float = 1.0
+    force: float = 1.0
+    moment: float = 1.0
+    prior: float = 1e-3
+    point_scale: float = 0.01
+    force_scale: float | None = None
+    moment_scale: float | None = None
+
+
+#: Scale ``s`` of each kind: the unit the optimizer sees (and the priors' width). For `mass`
+#: a fraction of each group's table mass.
+SCALES = dict(lengths=0.01, angles=0.01, offsets=0.01, mass=0.1, com=0.01, gyration=0.1, drivers=0.01)
+
+#: Default `FitProblem.bounds`: ``(lower, upper)`` around the reference, relative (×) for
+#: lengths and mass, absolute (±) otherwise.
+BOUNDS = dict(lengths=(0.8, 1.2), angles=0.2, offsets=0.05, mass=(0.5, 1.5), com=0.05, gyration=(0.5, 1.5),
+              drivers=0.2)
+
+
+# ---------------------------------------------------------------------- the problem
+@dataclass(frozen=True)
+class FitProblem:
+    """A fitting problem (build with `fit_problem`): the model and inertia table, the trials,
+    the reference and scales of each fitted kind, and the objective's weights.
+
+    **Fields:** `model`; `inertia` (`BodyInertia` or ``None``: kinematic terms only);
+    `trials`; `reference`, `scales` (`Parameters` of the fitted kinds); `gravity` `(3,)`;
+    static: `weights` (a change recompiles), `group_of` `(B,)` (each body's mass group, −1: none), `groups`
+    (group names), `method`, `tol`, `max_iter`, `unrolled` (0: implicit derivatives of the
+    projection; n > 0: n Newton steps, differentiated through)."""
+
+    model: Model
+    inertia: BodyInertia | None
+    trials: tuple[Trial, ...]
+    reference: Parameters
+    scales: Parameters
+    weights: Weights
+    gravity: jax.Array
+    group_of: tuple[int, ...] = ()
+    groups: tuple[str, ...] = ()
+    method: str = "tree"
+    tol: float = 1e-12
+    max_iter: int = 20
+    unrolled: int = 0
+
+    @property
+    def free(self) -> tuple[str, ...]:
+        return self.reference.kinds
+
+    @property
+    def dynamics(self) -> bool:
+        """Whether the dynamic terms are computed (an inertia table and a nonzero weight)."""
+        return self.inertia is not None and (self.weights.force != 0 or self.weights.moment != 0)
+
+    @property
+    def initial(self) -> Parameters:
+        """The reference values: the starting point of a fit by default."""
+        return self.reference
+
+    def bounds(self, **widths) -> Bounds:
+        """Bounds around the reference: `BOUNDS`, with any kind's width replaced by `widths`
+        (a factor pair ``(lo, hi)`` for lengths and mass, a half-width for the others)."""
+        unknown = set(widths) - set(KINDS)
+        if unknown:
+            raise ValueError(f"unknown kinds {sorted(unknown)}; kinds are {KINDS}")
+        spec = BOUNDS | widths
+
+        def side(i):
+            def edge(k, ref):
+                w = spec[k]
+                return ref * w[i] if isinstance(w, tuple) else ref + (w if i else -w)
+
+            return self.reference.map(edge)
+
+        return Bounds(side(0), side(1))
+
+    def apply(self, params: Parameters) -> tuple[Model, BodyInertia | None]:
+        """The `Model` and `BodyInertia` that `params` describe (unfitted kinds from the table)."""
+        return _apply(self, params)
+
+    def terms(self, params: Parameters) -> tuple[jax.Array, dict[str, jax.Array]]:
+        """``(J, {term: weighted value})`` at `params` (terms in `TERMS`)."""
+        return _terms_jit(self, params)
+
+    def value(self, params: Parameters) -> jax.Array:
+        return _terms_jit(self, params)[0]
+
+    def value_and_grad(self, params: Parameters) -> tuple[jax.Array, Parameters]:
+        """``J`` and ``∂J/∂p`` (a `Parameters` of the fitted kinds), one jitted call."""
+        (value, _), grad = _value_and_grad(self, params)
+        return value, grad
+
+    def evaluate(self, params: Parameters) -> list[dict[str, jax.Array]]:
+        """Per trial: `q`, `qd`, `qdd` `(T, n)`, `phi_max` `(T,)`, `point_error` `(T, P, 3)`
+        (model minus measured points), and with dynamics `base_force`, `base_moment` `(T, 3)`."""
+        return _evaluate(self, params)
+
+
+jax.tree_util.register_dataclass(
+    FitProblem,
+    data_fields=["model", "inertia", "trials", "reference", "scales", "gravity"],
+    meta_fields=["weights", "group_of", "groups", "method", "tol", "max_iter", "unrolled"],
+)
+
+
+def _group_index(topology: Topology, inertia: BodyInertia | None, groups):
+    names = [b.name for b in topology.bodies]
+    if groups is None:
+        mass = np.asarray(inertia.mass) if inertia is not None else np.zeros(len(names))
+        groups = {n: (n,) for n, m in zip(names, mass, strict=True) if m > 0}
+    group_of = np.full(len(names), -1)
+    for g, (group, members) in enumerate(groups.items()):
+        for body in members:
+            if body not in names:
+                raise ValueError(f"mass group {group!r}: unknown body {body!r}; the model's bodies are {names}")
+            if group_of[names.index(body)] >= 0:
+                raise ValueError(f"body {body!r} is in two mass groups")
+            group_of[names.index(body)] = g
+    return tuple(int(g) for g in group_of), tuple(groups)
+
+
+def fit_problem(
+    model: Model,
+    trials: Sequence[Trial],
+    *,
+    inertia: BodyInertia | None = None,
+    free: Sequence[str] = ("lengths", "angles"),
+    weights: Weights = Weights(),
+    groups: Mapping[str, Sequence[str]] | None = None,
+    reference: Parameters | None = None,
+    gravity=(0.0, -9.81, 0.0),
+    method: str = "auto",
+    tol: float = 1e-12,
+    max_iter: int = 20,
+    unrolled: int = 0,
+) -> FitProblem:
+    """Set up a fit of `free` kinds of parameters to `trials` of one subject.
+
+    **Arguments:**
+    - `model`: the starting `Model` (e.g. `calibrate` or a scaled table).
+    - `trials`: `Trial`s from `make_trial`.
+    - `inertia`: the table's `BodyInertia`; needed for the dynamic terms and for fitting
+      `mass`, `com` or `gyration`.
+    - `free`: kinds to fit, from `gaitjax.fitting.parameters.KINDS`.
+    - `weights`: `Weights` of the terms.
+    - `groups`: mass groups, name → body names (e.g. the segments of
+      `gaitjax.models.whole_body.SEGMENTS`); default one per body with mass.
+    - `reference`: values the priors pull toward (default the table: `model`, `inertia`,
+      zero offsets).
+    - `gravity`, `method`, `tol`, `max_iter`: as in `inverse_dynamics` and
+      `consistent_kinematics`.
+    - `unrolled`: 0 for implicit derivatives of the projection; ``n > 0`` to run and
+      differentiate through ``n`` Newton steps instead (the reference for the implicit path).
+
+    **Returns:** a `FitProblem`.
+    """
+    _require_x64()
+    topo = model.topology
+    free = tuple(free)
+    unknown = [k for k in free if k not in KINDS]
+    if unknown:
+        raise ValueError(f"unknown parameter kinds {unknown}; choose from {KINDS}")
+    if not trials:
+        raise ValueError("give at least one trial")
+    dynamic = {"mass", "com", "gyration"} & set(free)
+    if dynamic and inertia is None:
+        raise ValueError(f"fitting {sorted(dynamic)} needs the inertia table: pass inertia=")
+    if inertia is not None:
+        inertia = BodyInertia(*(jnp.asarray(getattr(inertia, k), jnp.float64) for k in ("mass", "com", "inertia")))
+        if inertia.mass.shape != (len(topo.bodies),):
+            raise ValueError(f"inertia is for {inertia.mass.shape[0]} bodies, the model has {len(topo.bodies)}")
+    group_of, group_names = _group_index(topo, inertia, groups)
+    loose = _pose_read_bases(topo)
+    if loose and inertia is not None and (weights.force or weights.moment) and {"lengths", "angles"} & set(free):
+        raise ValueError(
+            f"bodies {loose} have basis scalar products that no rigid row states (gaitjax.dynamics.mass "
+            "reads them from the pose, without derivatives), so the dynamic terms have no exact gradient "
+            "with respect to lengths and angles: fit those with Weights(force=0, moment=0), or state the "
+            "products as rigid constraints in the model"
+        )
+    for trial in trials:
+        if trial.points.shape[1] != topo.n_points or len(trial.given) != topo.n_vectors:
+            raise ValueError("a trial was made for another model; build it with make_trial(model.topology, ...)")
+    total = float(jnp.sum(inertia.mass)) if inertia is not None else 0.0
+    g = jnp.asarray(gravity, jnp.float64)
+    force_scale = weights.force_scale or 0.05 * total * float(jnp.linalg.norm(g))
+    if inertia is not None and not force_scale > 0:
+        raise ValueError("the inertia table has no mass: give Weights(force_scale=...)")
+    weights = replace(weights, force_scale=force_scale, moment_scale=weights.moment_scale or 0.1 * force_scale)
+    table_mass = _table_group_mass(inertia, group_of, len(group_names)) if inertia is not None else None
+    table = dict(
+        lengths=model.lengths, angles=model.angles, offsets=jnp.zeros((topo.n_points, 3)),
+        mass=table_mass, com=None if inertia is None else inertia.com,
+        gyration=jnp.ones(len(group_names)), drivers=tuple(jnp.zeros((len(tr.t), topo.n_dof)) for tr in trials),
+    )  # fmt: skip
+    if {"mass", "gyration"} & set(free) and (table_mass <= 0).any():
+        empty = [group_names[i] for i in np.nonzero(np.asarray(table_mass) <= 0)[0]]
+        raise ValueError(f"mass groups {empty} have no mass in the table; leave their bodies out of groups")
+    if reference is None:
+        reference = Parameters(**{k: jax.tree.map(partial(jnp.asarray, dtype=jnp.float64), table[k]) for k in free})
+    elif reference.kinds != free:
+        raise ValueError(f"reference has kinds {reference.kinds}, the fit {free}")
+    scales = reference.map(lambda k, v: jnp.broadcast_to(SCALES[k] * (table_mass if k == "mass" else 1.0), v.shape))
+    return FitProblem(
+        model=model, inertia=inertia, trials=tuple(trials), reference=reference, scales=scales, weights=weights,
+        gravity=g, group_of=group_of, groups=group_names, method=resolve_method(topo, method), tol=tol,
+        max_iter=max_iter, unrolled=unrolled,
+    )  # fmt: skip
+
+
+def _pose_read_bases(topology: Topology) -> list[str]:
+    """Bodies whose mass data use a basis scalar product read from the pose (`body_kinds`)."""
+    out = []
+    for k in body_kinds(topology):
+        rows = k.gram_rows if k.name == "3p1v" else k.gram_rows[:, :2, :2]  # 2p1v: e₃ is built
+        out += [topology.bodies[b].name for b, r in zip(k.bodies, rows, strict=True) if (r < 0).any()]
+    return out
+
+
+def _table_group_mass(inertia: BodyInertia, group_of, n_groups: int) -> jax.Array:
+    return jnp.zeros(n_groups + 1).at[np.asarray(group_of)].add(inertia.mass)[:n_groups]
+
+
+# ---------------------------------------------------------------------- the objective
+def _apply(problem: FitProblem, params: Parameters) -> tuple[Model, BodyInertia | None]:
+    model = problem.model
+    model = Model(
+        model.topology,
+        model.lengths if params.lengths is None else params.lengths,
+        model.angles if params.angles is None else params.angles,
+    )
+    table = problem.inertia
+    if table is None:
+        return model, None
+    group = np.asarray(problem.group_of)
+    in_group = group >= 0
+    factor = jnp.ones_like(table.mass)
+    if params.mass is not None:
+        ratio = params.mass / _table_group_mass(table, problem.group_of, len(problem.groups))
+        factor = jnp.where(in_group, ratio[np.maximum(group, 0)], 1.0)
+    gyration = 1.0
+    if params.gyration is not None:
+        gyration = jnp.where(in_group, params.gyration[np.maximum(group, 0)], 1.0)[:, None, None]
+    com = table.com if params.com is None else params.com
+    return model, BodyInertia(table.mass * factor, com, table.inertia * factor[:, None, None] * gyration**2)
+
+
+@lru_cache(maxsize=64)
+def _carriers(topology: Topology) -> np.ndarray:
+    """`(P, 4)` slots ``(i, j, k, l)`` of the body frame carrying each point (the body nearest
+    the base holding it): ``b₁ = X_j − X_i``, ``b₂ = X_l − X_k`` as in `gaitjax.dynamics.inertia`."""
+    level = topology.body_levels
+    out = np.zeros((topology.n_points, 4), np.int32)
+    done = np.zeros(topology.n_points, bool)
+    for b in sorted(range(len(topology.bodies)), key=lambda b: level[b]):
+        body = topology.bodies[b]
+        i, j = body.points[:2]
+        second = (i, body.points[2]) if body.kind == "3p1v" else (topology.zero, body.vector)
+        for p in body.points:
+            if not done[p]:
+                out[p], done[p] = (i, j) + second, True
+    return out
+
+
+def _offset_vectors(topology: Topology, X: jax.Array, offsets: jax.Array) -> jax.Array:
+    """``R d`` `(T, P, 3)`: body-frame `offsets` `(P, 3)` in the lab at poses `X` `(T, P+V, 3)`."""
+    c = _carriers(topology)
+    Xz = jnp.concatenate([X, jnp.zeros_like(X[:, :1])], axis=1)
+    frames = jax.vmap(jax.vmap(base_frame))(Xz[:, c[:, 1]] - Xz[:, c[:, 0]], Xz[:, c[:, 3]] - Xz[:, c[:, 2]])
+    return jnp.einsum("tpij,pj->tpi", frames, offsets)
+
+
+def _trial(problem: FitProblem, model: Model, inertia, offsets, drivers, trial: Trial) -> dict[str, jax.Array]:
+    """Per-frame results of one trial at the given model (see `FitProblem.evaluate`)."""
+    topo = model.topology
+    T, P = trial.points.shape[:2]
+    measured = partial(measured_coordinates, topo, t=trial.t, vectors=trial.vectors, given=trial.given)
+    points = trial.points
+    if offsets is not None:  # the model's points: measured minus the offsets at the measured pose
+        points = points - _offset_vectors(topo, measured(points)[0], offsets)
+    q0 = measured(points)[0].reshape(T, -1)
+    theta = jax.vmap(partial(driver_values, model))(q0)
+    angular = np.array([d.kind != "position" for d in topo.drivers])
+    theta = jnp.where(angular, jnp.unwrap(theta, axis=0), theta)
+    if drivers is not None:
+        theta = theta + drivers
+    spline = fit_spline(trial.t, theta)
+    frame = partial(frame_kinematics, model, method=problem.method, tol=problem.tol, max_iter=problem.max_iter,
+                    unrolled=problem.unrolled)
+    if problem.dynamics:
+        q, qd, qdd, err = jax.vmap(lambda th, q, a, b: frame(th, q, rates=(a, b)))(
+            spline(trial.t), q0, spline(trial.t, 1), spline(trial.t, 2))
+    else:
+        q, qd, qdd, err = jax.vmap(frame)(spline(trial.t), q0)
+    X = q.reshape(T, -1, 3)
+    model_points = X[:, :P] if offsets is None else X[:, :P] + _offset_vectors(topo, X, offsets)
+    out = dict(q=q, phi_max=err, point_error=model_points - trial.points)
+    if problem.dynamics:
+        loads = no_loads(T) if trial.loads is None else trial.loads
+        result = _inverse_dynamics(model, inertia, loads, problem.gravity, trial.t, q, qd, qdd, problem.method)
+        out |= dict(qd=qd, qdd=qdd, base_force=result.base_force, base_moment=result.base_moment)
+    return out
+
+
+def _terms(problem: FitProblem, params: Parameters) -> tuple[jax.Array, dict[str, jax.Array]]:
+    w = problem.weights
+    model, inertia = _apply(problem, params)
+    results = _trials(problem, model, inertia, params)
+    frames = sum(r["q"].shape[0] for r in results)
+    n_points = model.topology.n_points
+
+    def mean(key):
+        return sum(jnp.sum(r[key] ** 2) for r in results) / frames
+
+    terms = dict(tracking=w.tracking * mean("point_error") / (n_points * w.point_scale**2))
+    zero = jnp.zeros(())
+    terms["force"] = w.force * mean("base_force") / w.force_scale**2 if problem.dynamics else zero
+    terms["moment"] = w.moment * mean("base_moment") / w.moment_scale**2 if problem.dynamics else zero
+    deviation = params.map(lambda _, p, ref, s: ((p - ref) / s) ** 2, problem.reference, problem.scales)
+    terms["prior"] = w.prior * deviation.total()
+    return sum(terms.values()), terms
+
+
+_terms_jit = jax.jit(_terms)
+_value_and_grad = jax.jit(jax.value_and_grad(_terms, argnums=1, has_aux=True))
+
+
+@jax.jit
+def _evaluate(problem: FitProblem, params: Parameters):
+    return _trials(problem, *_apply(problem, params), params)
+
+
+def _trials(problem: FitProblem, model: Model, inertia, params: Parameters):
+    drivers = (None,) * len(problem.trials) if params.drivers is None else params.drivers
+    return [_trial(problem, model, inertia, params.offsets, d, trial)
+            for d, trial in zip(drivers, problem.trials, strict=True)]
