@@ -1,0 +1,238 @@
+"""gaitjax.fitting against independent truth: central finite differences, an unrolled Newton
+projection, and synthetic trials of the 33-body model whose parameters are known."""
+
+from dataclasses import replace
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+from conftest import as_data, exact_trial
+
+import gaitjax
+from gaitjax import fitting
+from gaitjax.dynamics import BodyInertia, Load, make_loads
+from gaitjax.models.whole_body import SEGMENTS, whole_body
+from gaitjax.testing import ExactTree
+from gaitjax.testing.models import double_pendulum, smooth_motion
+
+SEGMENT_GROUPS = {name: bodies for name, (_, bodies, _, _) in SEGMENTS.items()}
+
+
+def fd_check(problem, params, grad, kind, seed=0, rel=1e-5):
+    """Directional derivative of ``J`` along a random direction of one kind: autodiff vs central
+    differences with a step of 10⁻⁵ of the kind's scale."""
+    rng = np.random.default_rng(seed)
+    v = jax.tree.map(lambda a: jnp.asarray(rng.standard_normal(a.shape)), getattr(params, kind))
+    h = 1e-5 * jax.tree.leaves(getattr(problem.scales, kind))[0].ravel()[0]
+
+    def moved(s):
+        return replace(params, **{kind: jax.tree.map(lambda a, d: a + s * h * d, getattr(params, kind), v)})
+
+    fd = (problem.value(moved(1.0)) - problem.value(moved(-1.0))) / (2 * h)
+    ad = sum(jnp.sum(g * d) for g, d in zip(jax.tree.leaves(getattr(grad, kind)), jax.tree.leaves(v), strict=True))
+    assert abs(float(ad)) > 0, kind
+    np.testing.assert_allclose(float(ad), float(fd), rtol=rel, err_msg=kind)
+
+
+# ---------------------------------------------------------------------- a small model, every kind
+KINEMATIC = ("lengths", "angles", "offsets", "drivers")
+INERTIAL = ("mass", "com", "gyration")
+NO_DYNAMICS = fitting.Weights(force=0.0, moment=0.0)
+
+
+@pytest.fixture(scope="module")
+def pendulum_trial():
+    tree = double_pendulum()
+    t = np.arange(12) / 50.0
+    X = exact_trial(tree, smooth_motion(tree, amplitude=0.6, seed=3), t)
+    B = len(tree.topology.bodies)
+    inertia = BodyInertia(
+        jnp.array([5.0, 2.0, 1.5]),
+        jnp.array([[0.1, 0.05, 0.0], [0.2, -0.05, 0.02], [0.1, 0.03, -0.01]]),
+        jnp.broadcast_to(jnp.diag(jnp.array([0.02, 0.03, 0.04])), (B, 3, 3)),
+    )
+    force = np.tile([0.0, 60.0, 5.0], (len(t), 1))
+    loads = make_loads(tree.topology, {"push": Load("link2", force=force, point=np.asarray(X[:, 2]))})
+    trial = fitting.make_trial(tree.topology, as_data(tree, X, noise=0.002, seed=4), t, loads)
+    return tree, trial, inertia
+
+
+@pytest.fixture(scope="module")
+def kinematic_problem(pendulum_trial):
+    tree, trial, inertia = pendulum_trial
+    return fitting.fit_problem(tree.model, [trial], inertia=inertia, free=KINEMATIC, weights=NO_DYNAMICS)
+
+
+@pytest.fixture(scope="module")
+def inertial_problem(pendulum_trial):
+    tree, trial, inertia = pendulum_trial
+    return fitting.fit_problem(tree.model, [trial], inertia=inertia, free=INERTIAL)
+
+
+def _away(problem, seed=1):
+    """Parameters a little away from the reference, so that every term has a gradient."""
+    rng = np.random.default_rng(seed)
+    return problem.initial.map(lambda _, v, s: v + 0.5 * s * rng.standard_normal(v.shape), problem.scales)
+
+
+def test_gradient_matches_finite_differences_for_every_kind(kinematic_problem, inertial_problem):
+    for problem in (kinematic_problem, inertial_problem):
+        params = _away(problem)
+        _, grad = problem.value_and_grad(params)
+        for kind in problem.free:
+            fd_check(problem, params, grad, kind)
+
+
+def test_implicit_gradient_matches_unrolled_newton(pendulum_trial, kinematic_problem):
+    tree, trial, inertia = pendulum_trial
+    unrolled = fitting.fit_problem(tree.model, [trial], free=KINEMATIC, weights=NO_DYNAMICS, unrolled=12)
+    params = _away(kinematic_problem)
+    J_i, g_i = kinematic_problem.value_and_grad(params)
+    J_u, g_u = unrolled.value_and_grad(params)
+    np.testing.assert_allclose(float(J_u), float(J_i), rtol=1e-12)
+    for kind in KINEMATIC:
+        for a, b in zip(jax.tree.leaves(getattr(g_i, kind)), jax.tree.leaves(getattr(g_u, kind)), strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-8, atol=1e-8 * float(jnp.max(jnp.abs(b))), err_msg=kind)
+
+
+def test_dynamic_gradient_of_kinematic_constants_needs_stated_bases(pendulum_trial):
+    """The pendulum's link2 reads a basis product from the pose: refused, not silently wrong."""
+    tree, trial, inertia = pendulum_trial
+    with pytest.raises(ValueError, match="link2"):
+        fitting.fit_problem(tree.model, [trial], inertia=inertia, free=("lengths",))
+
+
+def test_two_trials_add_up(pendulum_trial):
+    """Trials pool their frames: one trial given twice has the objective of the trial once."""
+    tree, trial, inertia = pendulum_trial
+    once = fitting.fit_problem(tree.model, [trial], inertia=inertia, free=INERTIAL)
+    twice = fitting.fit_problem(tree.model, [trial, trial], inertia=inertia, free=INERTIAL)
+    np.testing.assert_allclose(float(twice.value(twice.initial)), float(once.value(once.initial)), rtol=1e-12)
+
+
+# ---------------------------------------------------------------------- bad input
+def test_bounds_violated_at_start_and_by_steps_are_projected_back(inertial_problem):
+    p = inertial_problem
+    bounds = p.bounds(mass=(0.95, 1.05), com=0.01)
+    outside = replace(p.initial, mass=p.initial.mass * 1.2)
+    report = fitting.fit(p, outside, optimizer=optax.adam(1.0), steps=5, bounds=bounds)
+    assert report.initial_projected == p.initial.mass.size
+    np.testing.assert_allclose(report.start.mass, p.initial.mass * 1.05)
+    assert report.projected.sum() > 0
+    for kind in ("mass", "com"):
+        value, lo, hi = (getattr(x, kind) for x in (report.params, bounds.lower, bounds.upper))
+        assert bool(jnp.all((lo <= value) & (value <= hi))), kind
+    assert "projected back" in report.summary()
+
+
+def test_diverging_fit_is_stopped_and_keeps_the_original(inertial_problem):
+    p = inertial_problem
+    wide = p.bounds(mass=(0.0, 1e3), com=10.0, gyration=(0.0, 1e3))
+    report = fitting.fit(p, optimizer=optax.sgd(-10.0), steps=20, bounds=wide)  # ascent
+    assert report.status == "diverged" and not report.converged
+    assert report.steps < 20
+    assert report.history[-1] > 10 * report.history[0] or not np.isfinite(report.history[-1])
+    assert report.params is report.params0
+    assert "original parameters kept" in report.message
+
+
+def test_bad_arguments_are_refused(pendulum_trial, inertial_problem):
+    tree, trial, inertia = pendulum_trial
+    with pytest.raises(ValueError, match="unknown parameter kinds"):
+        fitting.fit_problem(tree.model, [trial], free=("length",))
+    with pytest.raises(ValueError, match="needs the inertia table"):
+        fitting.fit_problem(tree.model, [trial], free=("mass",))
+    with pytest.raises(ValueError, match="params0 has kinds"):
+        fitting.fit(inertial_problem, fitting.Parameters(lengths=tree.model.lengths))
+    b = inertial_problem.bounds()
+    with pytest.raises(ValueError, match="lower > upper"):
+        fitting.fit(inertial_problem, bounds=fitting.Bounds(b.upper, b.lower))
+
+
+# ---------------------------------------------------------------------- 33-body recovery
+@pytest.fixture(scope="module")
+def subject():
+    wb = whole_body(1.70, 70.0)
+    return wb, ExactTree(wb.topology, wb.X0)
+
+
+@pytest.mark.slow
+def test_segment_masses_recovered_from_base_residuals(subject):
+    """Exact kinematics; the base carries the true model's residual wrench as a measured load,
+    so that the true masses leave no residual. Segment masses off by ±20 % are recovered.
+    Frames 50 ms apart span 0.8 s of motion: postures varied enough to tell segments apart."""
+    wb, tree = subject
+    t = np.arange(16) * 0.05
+    X = exact_trial(tree, smooth_motion(tree, amplitude=0.6, seed=5), t)
+    trial = fitting.make_trial(wb.topology, as_data(tree, X), t)
+    weights = fitting.Weights(tracking=0.0, prior=0.0)
+    truth = fitting.fit_problem(tree.model, [trial], inertia=wb.inertia, free=("mass",), groups=SEGMENT_GROUPS,
+                                weights=weights)
+    result = truth.evaluate(truth.initial)[0]
+    base = wb.topology.bodies[wb.topology.base]
+    origin = np.asarray(result["q"])[:, 3 * base.points[0]: 3 * base.points[0] + 3]
+    loads = make_loads(wb.topology, {"residual": Load(base.name, force=np.asarray(result["base_force"]),
+                                                      point=origin, moment=np.asarray(result["base_moment"]))})
+    trial = replace(trial, loads=loads)
+    rng = np.random.default_rng(6)
+    factor = np.where(rng.random(len(SEGMENT_GROUPS)) < 0.5, 0.8, 1.2)
+    group = np.asarray(truth.group_of)
+    body_factor = np.where(group >= 0, factor[np.maximum(group, 0)], 1.0)
+    table = BodyInertia(wb.inertia.mass * body_factor, wb.inertia.com, wb.inertia.inertia * body_factor[:, None, None])
+    problem = fitting.fit_problem(tree.model, [trial], inertia=table, free=("mass",), groups=SEGMENT_GROUPS,
+                                  weights=weights)
+    true_mass = truth.initial.mass
+    assert float(problem.value(replace(problem.initial, mass=true_mass))) < 1e-18  # the load is exact
+    _, grad = problem.value_and_grad(problem.initial)
+    fd_check(problem, problem.initial, grad, "mass")
+    steps = 300
+    report = fitting.fit(problem, optimizer=optax.adam(optax.cosine_decay_schedule(0.3, steps, alpha=0.01)),
+                         steps=steps, rtol=1e-12)
+    fitted = problem.evaluate(report.params)[0]
+    start = problem.evaluate(problem.initial)[0]
+    for key in ("base_force", "base_moment"):
+        before, after = (np.sqrt(np.mean(np.asarray(r[key]) ** 2)) for r in (start, fitted))
+        assert after <= 0.1 * before, key
+    np.testing.assert_allclose(report.params.mass, true_mass, rtol=0.05)
+
+
+@pytest.mark.slow
+def test_segment_lengths_recovered_from_noisy_points(subject):
+    """Lengths off by ±10 %, 5 mm noise on the data: fitted (with per-frame driver
+    corrections, i.e. inverse kinematics) to within 3 mm of the truth."""
+    wb, tree = subject
+    t = np.arange(20) / 100.0
+    X = exact_trial(tree, smooth_motion(tree, seed=1), t)
+    trial = fitting.make_trial(wb.topology, as_data(tree, X, noise=0.005, seed=2), t)
+    truth = tree.model
+    rng = np.random.default_rng(2)
+    start = gaitjax.Model(wb.topology, truth.lengths * (1 + 0.1 * rng.choice([-1, 1], truth.lengths.shape)),
+                          truth.angles)
+    problem = fitting.fit_problem(start, [trial], free=("lengths", "drivers"),
+                                  weights=fitting.Weights(prior=0.0, force=0.0, moment=0.0))
+    _, grad = problem.value_and_grad(problem.initial)
+    fd_check(problem, problem.initial, grad, "lengths")
+    steps = 600
+    report = fitting.fit(problem, optimizer=optax.adam(optax.cosine_decay_schedule(0.3, steps, alpha=0.01)),
+                         steps=steps)
+    assert np.max(np.abs(start.lengths - truth.lengths)) > 0.03
+    assert np.max(np.abs(report.params.lengths - truth.lengths)) < 0.003
+    assert report.history[-1] < 0.05 * report.history[0]
+
+
+@pytest.mark.slow
+def test_whole_body_gradient_through_dynamics_matches_finite_differences(subject):
+    """Lengths, angles and masses together, every term on: the derivative of the base
+    residuals through q̇, q̈ and the multipliers with respect to the kinematic constants."""
+    wb, tree = subject
+    t = np.arange(8) / 100.0
+    X = exact_trial(tree, smooth_motion(tree, seed=1), t)
+    trial = fitting.make_trial(wb.topology, as_data(tree, X, noise=0.002, seed=3), t)
+    problem = fitting.fit_problem(tree.model, [trial], inertia=wb.inertia, free=("lengths", "angles", "mass"),
+                                  groups=SEGMENT_GROUPS)
+    params = _away(problem)
+    _, grad = problem.value_and_grad(params)
+    for kind in problem.free:
+        fd_check(problem, params, grad, kind)
