@@ -94,6 +94,11 @@ class Cluster:
     reference: np.ndarray
     point: np.ndarray
 
+    def rotations(self, moving: np.ndarray) -> np.ndarray:
+        """The cluster's least-squares rotations `(T, 3, 3)` from the static trial to the
+        movement frames `moving` `(T, M, 3)` (they carry body-fixed directions)."""
+        return _rigid(self.reference, moving)[0]
+
     def track(self, moving: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The point `(T, 3)` in the movement frames of the cluster `moving` `(T, M, 3)`, and
         the cluster's RMS fitting residual `(T,)` (m): how far from rigid the markers moved."""

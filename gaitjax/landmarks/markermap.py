@@ -158,7 +158,7 @@ class MarkerMap:
             if n not in out:
                 out[n] = self.rules[n]
                 todo += [m for op in out[n].operands for m in op if m in self.rules]
-        return out
+        return {n: r for n, r in self.rules.items() if n in out}  # in the map's order
 
     def _definition_markers(self, r: PointRule) -> tuple[str, ...]:
         if r.kind == "between":

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..io.errors import MarkerError
 from ..io.trial import MarkerTrial
-from .centres import Cluster, _rigid, calibrate_cluster, hip_centre
+from .centres import Cluster, calibrate_cluster, hip_centre
 from .markermap import MarkerMap, MarkerMapError, PointRule
 
 __all__ = ["Landmarks", "anatomical_points"]
@@ -104,7 +104,8 @@ def anatomical_points(
         raise MarkerMapError(
             f"{marker_map.source} does not define the model point(s) {', '.join(undefined)}; add them to [points]"
         )
-    carried = [n for n, r in marker_map.rules.items() if r.cluster]
+    carried = [n for n, r in marker_map._closure(names).items() if r.cluster]
+    carried += [n for n, v in marker_map.vectors.items() if vectors and v.cluster]
     if carried and static is None:
         raise MarkerMapError(
             f"{marker_map.source} carries {', '.join(carried)} by marker clusters calibrated on a static "
@@ -159,8 +160,7 @@ def anatomical_points(
                 c = calibrate_cluster(v.cluster, still.get(v.cluster, n), ends[0][None])
             except ValueError as e:
                 raise MarkerMapError(f"{marker_map.source}: vectors.{n}: {e}") from None
-            R, _ = _rigid(c.reference, moving.get(v.cluster, n))
-            d = np.einsum("tij,j->ti", R, ends[1] - ends[0])
+            d = np.einsum("tij,j->ti", c.rotations(moving.get(v.cluster, n)), ends[1] - ends[0])
         else:
             d = _operand(v.end, moving, at_trial, n) - _operand(v.start, moving, at_trial, n)
         found[n] = d / np.linalg.norm(d, axis=1, keepdims=True)
