@@ -213,7 +213,13 @@ def _analyze(args: argparse.Namespace) -> int:
         result = analyze_trial(markers, plates, marker_map=marker_map, static=static, mass=mass, height=height,
                                model=args.model, side=args.side, segments=args.segments,
                                progress=_progress(start))  # fmt: skip
-        paths = write_outputs(result, args.out)
+        fit = None
+        if args.fit:
+            from gaitjax.pipeline import fit_subject
+
+            before = result.summary()["base_residuals"]["consistent"]
+            result, fit = fit_subject(result, steps=args.fit_steps, progress=_progress(start))
+        paths = write_outputs(result, args.out, fit=fit)
     except (ValueError, KeyError, RuntimeError) as e:  # every gaitjax input error is one of these
         print(f"gaitjax analyze: {e}", file=sys.stderr)
         return 2
@@ -228,8 +234,48 @@ def _analyze(args: argparse.Namespace) -> int:
     what = "vertical base residual force" if result.subject["model"] == "whole-body" else "hip's vertical load"
     print(f"{what}: peak {v['peak_n']:.0f} N ({100 * v['peak_body_weight']:.0f} % of body "
           f"weight), RMS {v['rms_n']:.0f} N")
+    if fit is not None:
+        after = fit.residuals["after"]
+        print(fit.report.summary())
+        for what, key, unit in (("force", "force_peak_n", "N"), ("moment", "moment_peak_nm", "N·m")):
+            b, a = (", ".join(f"{x:.0f}" for x in d[key]) for d in (before, after))
+            print(f"peak base residual {what} (x, y, z) before / after fitting: {b} / {a} {unit}")
     print(f"wrote {len(paths)} files to {args.out} in {time.perf_counter() - start:.1f} s")
     return 0
+
+
+def _fit(args: argparse.Namespace) -> int:
+    """`gaitjax analyze --fit`: the analysis with segment masses and centres of mass fitted to
+    the base residuals."""
+    args.fit = True
+    return _analyze(args)
+
+
+def _analyze_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of `analyze` (and `fit`)."""
+    parser.add_argument("--example", nargs="?", const="walking", choices=["walking", "isb-running"],
+                        help="a bundled trial (default when no --markers: walking)")
+    parser.add_argument("--markers", help="marker file: .c3d, .trc or .csv")
+    parser.add_argument("--forces", help="force file: .c3d (its plates), OpenSim .mot (with its .xml), or .csv")
+    parser.add_argument("--static", help="static (standing) trial for the marker map's clusters")
+    parser.add_argument("--model", choices=["whole-body", "sagittal"], default="whole-body",
+                        help="the 33-body model, or one sagittal leg (lower-body marker sets)")
+    parser.add_argument("--side", choices=["r", "l"], default="r", help="the leg of the sagittal model")
+    parser.add_argument("--marker-map", help="TOML marker map, or a bundled map's name")
+    parser.add_argument("--segments", help="TOML file of measured segment properties")
+    parser.add_argument("--mass", type=float, help="subject mass, kg")
+    parser.add_argument("--height", type=float, help="subject height, m")
+    parser.add_argument("--up", choices=["y", "z"], help="vertical axis of the files (C3D: read from the file)")
+    parser.add_argument("--out", required=True, help="directory to write the results into")
+    parser.add_argument("--fit", action="store_true",
+                        help="fit segment masses and centres of mass to the base residuals (whole body)")
+    parser.add_argument("--fit-steps", type=int, default=150, help="optimizer steps of --fit")
+    isb = parser.add_argument_group("isb-running example")
+    isb.add_argument("--rate", type=float, default=100.0, help="marker rate, Hz (divides 10 kHz)")
+    isb.add_argument("--force-rate", type=float, default=1000.0, help="plate rate, Hz (divides 10 kHz)")
+    isb.add_argument("--noise", type=float, default=1.0, help="noise added to every marker coordinate, mm")
+    isb.add_argument("--seed", type=int, default=0)
+    isb.add_argument("--cutoff", default="residual", help="'residual' or a cut-off in Hz")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -249,27 +295,11 @@ def main(argv: list[str] | None = None) -> int:
     model.add_argument("--trunk", action="store_true", help="add a trunk as the base body (sagittal)")
     model.set_defaults(run=_model)
     analyze = commands.add_parser("analyze", help="joint moments of a lab trial (or a bundled one), tables and plots")
-    analyze.add_argument("--example", nargs="?", const="walking", choices=["walking", "isb-running"],
-                         help="a bundled trial (default when no --markers: walking)")
-    analyze.add_argument("--markers", help="marker file: .c3d, .trc or .csv")
-    analyze.add_argument("--forces", help="force file: .c3d (its plates), OpenSim .mot (with its .xml), or .csv")
-    analyze.add_argument("--static", help="static (standing) trial for the marker map's clusters")
-    analyze.add_argument("--model", choices=["whole-body", "sagittal"], default="whole-body",
-                         help="the 33-body model, or one sagittal leg (lower-body marker sets)")
-    analyze.add_argument("--side", choices=["r", "l"], default="r", help="the leg of the sagittal model")
-    analyze.add_argument("--marker-map", help="TOML marker map, or a bundled map's name")
-    analyze.add_argument("--segments", help="TOML file of measured segment properties")
-    analyze.add_argument("--mass", type=float, help="subject mass, kg")
-    analyze.add_argument("--height", type=float, help="subject height, m")
-    analyze.add_argument("--up", choices=["y", "z"], help="vertical axis of the files (C3D: read from the file)")
-    analyze.add_argument("--out", required=True, help="directory to write the results into")
-    isb = analyze.add_argument_group("isb-running example")
-    isb.add_argument("--rate", type=float, default=100.0, help="marker rate, Hz (divides 10 kHz)")
-    isb.add_argument("--force-rate", type=float, default=1000.0, help="plate rate, Hz (divides 10 kHz)")
-    isb.add_argument("--noise", type=float, default=1.0, help="noise added to every marker coordinate, mm")
-    isb.add_argument("--seed", type=int, default=0)
-    isb.add_argument("--cutoff", default="residual", help="'residual' or a cut-off in Hz")
+    _analyze_arguments(analyze)
     analyze.set_defaults(run=_analyze)
+    fit = commands.add_parser("fit", help="analyze --fit: segment masses and centres of mass fitted to residuals")
+    _analyze_arguments(fit)
+    fit.set_defaults(run=_fit)
     args = parser.parse_args(argv)
     return args.run(args)
 

@@ -69,7 +69,7 @@ from .signal.residual import SEARCH_RANGES
 from .signal import same_cutoff as _same_cutoff
 from .signal.spline import fit_spline
 
-__all__ = ["Result", "VARIANTS", "analyze_sagittal", "analyze_trial", "facing_axis"]
+__all__ = ["Result", "SubjectFit", "VARIANTS", "analyze_sagittal", "analyze_trial", "facing_axis", "fit_subject"]
 
 VARIANTS = ("consistent", "nonconsistent", "mixed")
 
@@ -562,6 +562,12 @@ def _lab_checks(result: Result, reactions, mass: float) -> dict:
             for seg, (_, _, a, b) in WB_SEGMENTS.items() for L in [result.subject["segment_lengths_m"][seg]]
             if all(n in sp for n in a + b)
         }  # fmt: skip
+    return checks | _dynamic_checks(result, mass)
+
+
+def _dynamic_checks(result: Result, mass: float) -> dict:
+    """The plantarflexor peak (N·m/kg) and the vertical base residual of the consistent variant."""
+    checks = {}
     m = {s: result.joint_moments("consistent", s) for s in result.sides}
     checks["peak_plantarflexor_moment_nm_per_kg"] = {
         s: float(np.max(result.joints[s]["ankle"][1] * m[s]["ankle"]) / mass) for s in m}
@@ -569,3 +575,66 @@ def _lab_checks(result: Result, reactions, mass: float) -> dict:
     checks["vertical_residual_force"] = {"peak_n": float(np.max(np.abs(fy))), "rms_n": float(np.sqrt(np.mean(fy**2))),
                                          "peak_body_weight": float(np.max(np.abs(fy)) / (9.81 * mass))}  # fmt: skip
     return checks
+
+
+@dataclass(frozen=True, eq=False)
+class SubjectFit:
+    """What `fit_subject` did. **Fields:** `report` the `gaitjax.fitting.FitReport`; `free`
+    kinds fitted; `masses` segment → (table kg, fitted kg); `residuals` ``before``/``after``
+    → `_residual_summary` of the consistent variant's base residuals."""
+
+    report: object
+    free: tuple[str, ...]
+    masses: dict[str, tuple[float, float]]
+    residuals: dict[str, dict]
+
+    def summary(self) -> dict:
+        r = self.report
+        return {"status": r.status, "message": r.message, "steps": r.steps, "free": list(self.free),
+                "objective": {"before": float(r.history[0]), "after": float(min(r.history)),
+                              "history": np.asarray(r.history)},
+                "terms_before": r.terms0, "terms_after": r.terms, "shares_after": r.shares(r.terms),
+                "segment_mass_kg": {k: {"table": a, "fitted": b} for k, (a, b) in self.masses.items()},
+                "base_residuals": self.residuals}  # fmt: skip
+
+
+def fit_subject(
+    result: Result, *, free=("mass", "com"), steps: int = 150, optimizer=None, progress=None
+) -> tuple[Result, SubjectFit]:
+    """Segment masses and centres of mass fitted by gradient descent to the base residuals of
+    a whole-body `Result` (`analyze_trial`), as OpenSim's residual reduction does by hand.
+
+    The objective (`gaitjax.fitting`) runs the whole pipeline — projection, velocities,
+    accelerations, multipliers — on the trial's points with implicit derivatives; the bodies
+    of one segment (`gaitjax.models.whole_body.SEGMENTS`) share a mass. `optimizer`: any optax
+    transformation (default Adam, cosine-decayed). **Returns:** the `Result` with the fitted
+    inertia (inverse dynamics re-run for every variant) and a `SubjectFit`."""
+    from . import fitting
+
+    if result.subject.get("model") != "whole-body":
+        raise ValueError("fit_subject fits the whole-body model's segments; this result is not whole-body")
+    topology = result.model.topology
+    origin = np.zeros((len(result.t), 3))
+    loads = make_loads(topology, {f"ground_{s}": Load(f"foot_{s}", force=f, point=origin, moment=m)
+                                  for s, (f, m) in result.ground.items()})  # fmt: skip
+    data = dict(result.points) | dict(result.landmarks.vectors)
+    trial = fitting.make_trial(topology, data, result.t, loads)
+    groups = {seg: bodies for seg, (_, bodies, _, _) in WB_SEGMENTS.items()}
+    if progress is not None:
+        progress("fit (compiling the objective's gradient)")
+    problem = fitting.fit_problem(result.model, [trial], inertia=result.inertia, free=free, groups=groups,
+                                  weights=fitting.Weights(tracking=0.0))  # fmt: skip
+    report = fitting.fit(problem, optimizer=optimizer, steps=steps)
+    _, inertia = problem.apply(report.params)
+    dynamics = {v: inverse_dynamics(result.model, inertia, k, loads) for v, k in result.variants.items()}
+    fitted = replace(result, inertia=inertia, dynamics=dynamics)
+    names = [b.name for b in topology.bodies]
+
+    def segment_mass(i, bodies) -> float:
+        return float(sum(np.asarray(i.mass)[names.index(b)] for b in bodies))
+
+    masses = {seg: (segment_mass(result.inertia, b), segment_mass(inertia, b)) for seg, b in groups.items()}
+    residuals = {"before": _residual_summary(result.dynamics["consistent"]),
+                 "after": _residual_summary(dynamics["consistent"])}  # fmt: skip
+    fitted = replace(fitted, checks=result.checks | _dynamic_checks(fitted, result.subject["mass_kg"]))
+    return fitted, SubjectFit(report, tuple(free), masses, residuals)

@@ -14,6 +14,7 @@ paths = write_outputs(result, "out/")
 - `kinematics.csv`: consistent point coordinates (m) and driver values (rad; the whole-body
   model's anatomical angles in degrees).
 - `summary.json`: subject, cut-offs, constraint violation, convergence, checks, timings.
+- with a fit (`gaitjax analyze --fit`): `fit.json`, `fit.png`.
 - `moments.png` (per side: hip, knee, ankle and support moments of the three variants, the
   paper's Figs 10–13), `residuals.png` (base residuals), `constraints.png` (max|Φ|).
 
@@ -69,10 +70,13 @@ def _kinematics_table(result: Result) -> Table:
     return _table(cols)
 
 
-def write_outputs(result: Result, out, *, truth: dict[str, np.ndarray] | None = None) -> list[str]:
+def write_outputs(result: Result, out, *, truth: dict[str, np.ndarray] | None = None, fit=None) -> list[str]:
     """Write every table, `summary.json` and the plots of `result` into directory `out`.
 
     `truth`: optional ``hip``/``knee``/``ankle`` `(T,)` moments of the first side, drawn too.
+    `fit`: a `gaitjax.pipeline.SubjectFit` (then `result` is the fitted one): adds `fit.json`
+    (parameters before and after, objective history, each term's share, base residuals before
+    and after) and `fit.png` (the objective's history).
     **Returns:** the paths written."""
     os.makedirs(out, exist_ok=True)
     paths: list[str] = []
@@ -106,7 +110,22 @@ def write_outputs(result: Result, out, *, truth: dict[str, np.ndarray] | None = 
     _plot_moments(result, path("moments.png"), truth)
     _plot_residuals(result, path("residuals.png"))
     _plot_constraints(result, path("constraints.png"))
+    if fit is not None:
+        write_json_summary(path("fit.json"), fit.summary())
+        _plot_fit(fit, path("fit.png"))
     return paths
+
+
+def _plot_fit(fit, png: str) -> None:
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    ax.semilogy(np.asarray(fit.report.history))
+    ax.set_xlabel("step")
+    ax.set_ylabel("objective")
+    ax.set_title(f"fit of {', '.join(fit.free)}: {fit.report.status}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(png, dpi=90)
+    plt.close(fig)
 
 
 def _pyplot():

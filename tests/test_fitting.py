@@ -159,8 +159,6 @@ def subject():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="residuals fall ≥ 90 % and the exact-load and gradient checks pass, but 300 Adam steps "
-                   "leave some segment masses 10-20 % off (ill-conditioned; open)", strict=False)
 def test_segment_masses_recovered_from_base_residuals(subject):
     """Exact kinematics; the base carries the true model's residual wrench as a measured load,
     so that the true masses leave no residual. Segment masses off by ±20 % are recovered.
@@ -189,9 +187,9 @@ def test_segment_masses_recovered_from_base_residuals(subject):
     assert float(problem.value(replace(problem.initial, mass=true_mass))) < 1e-18  # the load is exact
     _, grad = problem.value_and_grad(problem.initial)
     fd_check(problem, problem.initial, grad, "mass")
-    steps = 300
-    report = fitting.fit(problem, optimizer=optax.adam(optax.cosine_decay_schedule(0.3, steps, alpha=0.01)),
-                         steps=steps, rtol=1e-12)
+    # The residual wrench is affine in the masses: an ill-conditioned least-squares problem that
+    # Adam crawls through (300 steps leave masses 10–20 % off) and L-BFGS solves.
+    report = fitting.fit(problem, optimizer=optax.lbfgs(), steps=400, rtol=1e-14)
     fitted = problem.evaluate(report.params)[0]
     start = problem.evaluate(problem.initial)[0]
     for key in ("base_force", "base_moment"):
