@@ -598,6 +598,12 @@ class SubjectFit:
                 "base_residuals": self.residuals}  # fmt: skip
 
 
+#: `fit_subject`'s box around the table: masses ×0.75–1.25, centres of mass ±3 cm; and the
+#: prior's weight (a 10 % mass or 1 cm change costs 0.1, against residual terms of order 1–100).
+SUBJECT_BOUNDS = dict(mass=(0.75, 1.25), com=0.03)
+SUBJECT_PRIOR = 0.1
+
+
 def fit_subject(
     result: Result, *, free=("mass", "com"), steps: int = 150, optimizer=None, progress=None
 ) -> tuple[Result, SubjectFit]:
@@ -606,9 +612,11 @@ def fit_subject(
 
     The objective (`gaitjax.fitting`) runs the whole pipeline — projection, velocities,
     accelerations, multipliers — on the trial's points with implicit derivatives; the bodies
-    of one segment (`gaitjax.models.whole_body.SEGMENTS`) share a mass. `optimizer`: any optax
-    transformation (default Adam, cosine-decayed). **Returns:** the `Result` with the fitted
-    inertia (inverse dynamics re-run for every variant) and a `SubjectFit`."""
+    of one segment (`gaitjax.models.whole_body.SEGMENTS`) share a mass; `SUBJECT_BOUNDS` and
+    a prior toward the table (`SUBJECT_PRIOR`) keep the segments plausible, since marker and
+    model errors, not masses alone, make most of a real trial's residuals. `optimizer`: any
+    optax transformation (default Adam, cosine-decayed). **Returns:** the `Result` with the
+    fitted inertia (inverse dynamics re-run for every variant) and a `SubjectFit`."""
     from . import fitting
 
     if result.subject.get("model") != "whole-body":
@@ -623,8 +631,9 @@ def fit_subject(
     if progress is not None:
         progress("fit (compiling the objective's gradient)")
     problem = fitting.fit_problem(result.model, [trial], inertia=result.inertia, free=free, groups=groups,
-                                  weights=fitting.Weights(tracking=0.0))  # fmt: skip
-    report = fitting.fit(problem, optimizer=optimizer, steps=steps)
+                                  weights=fitting.Weights(tracking=0.0, prior=SUBJECT_PRIOR))  # fmt: skip
+    bounds = problem.bounds(**{k: v for k, v in SUBJECT_BOUNDS.items() if k in free})
+    report = fitting.fit(problem, optimizer=optimizer, steps=steps, bounds=bounds)
     _, inertia = problem.apply(report.params)
     dynamics = {v: inverse_dynamics(result.model, inertia, k, loads) for v, k in result.variants.items()}
     fitted = replace(result, inertia=inertia, dynamics=dynamics)

@@ -30,6 +30,22 @@ def walking(tmp_path_factory):
     return out, json.loads((out / "summary.json").read_text())
 
 
+def test_fit_reduces_the_residual_moments(walking, tmp_path):
+    """`gaitjax fit` (issue 7): segment masses and centres of mass fitted to the base residuals
+    of the same trial (the analysis is compiled already); the objective falls, the bounds
+    hold, and the peak residuals before and after are reported."""
+    out = tmp_path / "fit"
+    assert main(["fit", "--example", "walking", "--fit-steps", "40", "--out", str(out)]) == 0
+    fit = json.loads((out / "fit.json").read_text())
+    assert fit["objective"]["after"] < 0.9 * fit["objective"]["before"]
+    for seg, m in fit["segment_mass_kg"].items():
+        assert 0.75 * m["table"] - 1e-9 <= m["fitted"] <= 1.25 * m["table"] + 1e-9, seg
+    before, after = fit["base_residuals"]["before"], fit["base_residuals"]["after"]
+    assert before == walking[1]["base_residuals"]["consistent"]  # the unfitted run's residuals
+    assert np.sum(np.square(after["moment_rms_nm"])) < np.sum(np.square(before["moment_rms_nm"]))
+    assert (out / "fit.png").is_file()
+
+
 def _header(path):
     with open(path, newline="") as fh:
         rows = list(csv.reader(fh))
