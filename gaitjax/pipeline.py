@@ -7,16 +7,16 @@ result = analyze_sagittal(points, t, forces, force_t, segments=SEGMENTS)        
 
 `analyze_trial` reads like this (`analyze_sagittal` starts from points, at step 1):
 
-0. **Condition.** Trim to the frames where the marker map's markers are all seen, fill short
-   gaps by spline; the anatomical points come from the filtered markers by the marker map
-   (`gaitjax.landmarks`), and everything is turned into the model's axes (y up, facing +x).
+0. **Condition.** Trim to the frames from the first to the last in which every marker the
+   marker map needs is seen; fill the gaps between by spline (refuse longer ones).
 1. **Filter.** Markers by a zero-phase Butterworth low-pass (Winter's residual analysis picks
-   the cut-off, or give one). The ground reaction is filtered at the *same* cut-off by default:
-   van den Bogert & de Koning (1996) showed that filtering the two sides of the Newton–Euler
-   equations differently makes artefacts in the joint moments at impact. The plate's force and
-   its moment about the lab origin are filtered (they are linear in the plate's outputs; a
-   centre of pressure is not, and is undefined in swing), at the plate's own rate, and only
-   then resampled to the marker frames.
+   the cut-off, or give one), then the anatomical points from them by the marker map
+   (`gaitjax.landmarks`), turned into the model's axes (y up, facing +x). The ground reaction
+   is filtered at the *same* cut-off by default: van den Bogert & de Koning (1996) showed that
+   filtering the two sides of the Newton–Euler equations differently makes artefacts in the
+   joint moments at impact. The plate's force and its moment about the lab origin are filtered
+   (they are linear in the plate's outputs; a centre of pressure is not, and is undefined in
+   swing), at the plate's own rate, and only then resampled to the marker frames.
 2. **Consistent kinematics.** Calibrate the model (trial-average lengths), project every frame
    onto ``Φ(q, t) = 0``, then solve ``Φ_q q̇ = ν`` and ``Φ_q q̈ = γ``.
 3. **Inverse dynamics.** ``Φ_qᵀ λ = g − M q̈ − …`` with gravity and the ground load on each
@@ -26,7 +26,10 @@ result = analyze_sagittal(points, t, forces, force_t, segments=SEGMENTS)        
    - ``nonconsistent``: cubic-spline derivatives of the filtered (measured) coordinates;
    - ``mixed``: the consistent positions with cubic-spline derivatives of them.
 
-Core math stays in `gaitjax.kinematics` / `gaitjax.dynamics`; this module only orders the calls.
+`fit_subject` then optionally fits segment masses and centres of mass to the base residuals
+(`gaitjax.fitting`). Core math stays in `gaitjax.kinematics`, `gaitjax.dynamics` and
+`gaitjax.fitting`; this module only orders the calls. Whole-body moments are the drivers'
+generalized forces: positive tends to increase the coordinate.
 Files and plots are written by `gaitjax.report.write_outputs`.
 
 Moment convention of `Result.joint_moments` for `analyze_sagittal`: the data's (Winter's, the
