@@ -3,8 +3,10 @@
 gradient (2 evaluations per parameter) in the same run.
 
 Synthetic trial: exact gait-like motion, 5 mm noise on the data, the base carrying a ground
-reaction. ``python -m benchmarks.bench_fitting [--frames 20] [--steps 30] [--repeat 5]``.
-BLAS is single-threaded. Prints medians and ratios.
+reaction. ``--trial bundled``: the OpenSim walking trial through `analyze_trial`, then the
+problem `gaitjax fit` solves (segment masses and centres of mass against the base residuals).
+``python -m benchmarks.bench_fitting [--trial synthetic|bundled] [--frames 20] [--steps 30]
+[--repeat 5]``. BLAS is single-threaded. Prints medians and ratios.
 """
 
 from __future__ import annotations
@@ -44,6 +46,18 @@ def _problem(frames: int) -> fitting.FitProblem:
                                groups=groups)
 
 
+def _bundled() -> tuple[fitting.FitProblem, fitting.Bounds]:
+    from gaitjax.examples import walking_example
+    from gaitjax.landmarks import load_marker_map
+    from gaitjax.pipeline import analyze_trial, subject_problem
+
+    ex = walking_example()
+    result = analyze_trial(ex.markers, ex.plates, marker_map=load_marker_map(ex.marker_map), static=ex.static,
+                           mass=ex.mass, height=ex.height)  # fmt: skip
+    problem, bounds, _ = subject_problem(result)
+    return problem, bounds
+
+
 def _fd_gradient(problem: fitting.FitProblem, params: fitting.Parameters) -> list[float]:
     """Central differences of ``J`` along every parameter, step 10⁻⁶ of its scale."""
     out = []
@@ -61,14 +75,16 @@ def _fd_gradient(problem: fitting.FitProblem, params: fitting.Parameters) -> lis
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=20)
+    parser.add_argument("--trial", choices=["synthetic", "bundled"], default="synthetic")
+    parser.add_argument("--frames", type=int, default=20, help="frames of the synthetic trial")
     parser.add_argument("--steps", type=int, default=30)
     parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
-    problem = _problem(args.frames)
+    problem, bounds = _bundled() if args.trial == "bundled" else (_problem(args.frames), None)
     params = problem.initial
     n = sum(v.size for _, v in params.items())
-    print(f"33-body model, {args.frames} frames, {n} parameters {params}; OPENBLAS_NUM_THREADS="
+    frames = len(problem.trials[0].t)
+    print(f"33-body model, {args.trial} trial, {frames} frames, {n} parameters {params}; OPENBLAS_NUM_THREADS="
           f"{os.environ['OPENBLAS_NUM_THREADS']}")
 
     t0 = time.perf_counter()
@@ -99,7 +115,7 @@ def main() -> None:
           f"autodiff gradient; max |difference| / max |gradient| = {error:.1e}")
 
     start = time.perf_counter()
-    report = fitting.fit(problem, steps=args.steps)
+    report = fitting.fit(problem, steps=args.steps, bounds=bounds)
     total = time.perf_counter() - start
     print(f"fit: {report.steps} steps in {total:.2f} s ({1e3 * total / max(report.steps, 1):.1f} ms per step, "
           f"optimizer update compile included); the same steps with finite-difference gradients: "

@@ -49,6 +49,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import fitting
 from .dynamics import BodyInertia, Load, inverse_dynamics, make_loads, support_moment
 from .kinematics import (
     Kinematics,
@@ -72,7 +73,8 @@ from .signal.residual import SEARCH_RANGES
 from .signal import same_cutoff as _same_cutoff
 from .signal.spline import fit_spline
 
-__all__ = ["Result", "SubjectFit", "VARIANTS", "analyze_sagittal", "analyze_trial", "facing_axis", "fit_subject"]
+__all__ = ["Result", "SubjectFit", "VARIANTS", "analyze_sagittal", "analyze_trial", "facing_axis", "fit_subject",
+           "subject_problem"]  # fmt: skip
 
 VARIANTS = ("consistent", "nonconsistent", "mixed")
 
@@ -605,6 +607,22 @@ class SubjectFit:
 #: prior's weight (a 10 % mass or 1 cm change costs 0.1, against residual terms of order 1–100).
 SUBJECT_BOUNDS = dict(mass=(0.75, 1.25), com=0.03)
 SUBJECT_PRIOR = 0.1
+_SEGMENT_GROUPS = {seg: bodies for seg, (_, bodies, _, _) in WB_SEGMENTS.items()}
+
+
+def subject_problem(result: Result, free=("mass", "com")):
+    """The `gaitjax.fitting.FitProblem` of `fit_subject` for a whole-body `Result`, its
+    `Bounds` and the trial's `Loads`."""
+    if result.subject.get("model") != "whole-body":
+        raise ValueError("fit_subject fits the whole-body model's segments; this result is not whole-body")
+    topology = result.model.topology
+    origin = np.zeros((len(result.t), 3))
+    loads = make_loads(topology, {f"ground_{s}": Load(f"foot_{s}", force=f, point=origin, moment=m)
+                                  for s, (f, m) in result.ground.items()})  # fmt: skip
+    trial = fitting.make_trial(topology, dict(result.points) | dict(result.landmarks.vectors), result.t, loads)
+    problem = fitting.fit_problem(result.model, [trial], inertia=result.inertia, free=free, groups=_SEGMENT_GROUPS,
+                                  weights=fitting.Weights(tracking=0.0, prior=SUBJECT_PRIOR))  # fmt: skip
+    return problem, problem.bounds(**{k: v for k, v in SUBJECT_BOUNDS.items() if k in free}), loads
 
 
 def fit_subject(
@@ -620,32 +638,19 @@ def fit_subject(
     model errors, not masses alone, make most of a real trial's residuals. `optimizer`: any
     optax transformation (default Adam, cosine-decayed). **Returns:** the `Result` with the
     fitted inertia (inverse dynamics re-run for every variant) and a `SubjectFit`."""
-    from . import fitting
-
-    if result.subject.get("model") != "whole-body":
-        raise ValueError("fit_subject fits the whole-body model's segments; this result is not whole-body")
-    topology = result.model.topology
-    origin = np.zeros((len(result.t), 3))
-    loads = make_loads(topology, {f"ground_{s}": Load(f"foot_{s}", force=f, point=origin, moment=m)
-                                  for s, (f, m) in result.ground.items()})  # fmt: skip
-    data = dict(result.points) | dict(result.landmarks.vectors)
-    trial = fitting.make_trial(topology, data, result.t, loads)
-    groups = {seg: bodies for seg, (_, bodies, _, _) in WB_SEGMENTS.items()}
     if progress is not None:
         progress("fit (compiling the objective's gradient)")
-    problem = fitting.fit_problem(result.model, [trial], inertia=result.inertia, free=free, groups=groups,
-                                  weights=fitting.Weights(tracking=0.0, prior=SUBJECT_PRIOR))  # fmt: skip
-    bounds = problem.bounds(**{k: v for k, v in SUBJECT_BOUNDS.items() if k in free})
+    problem, bounds, loads = subject_problem(result, free)
     report = fitting.fit(problem, optimizer=optimizer, steps=steps, bounds=bounds)
     _, inertia = problem.apply(report.params)
     dynamics = {v: inverse_dynamics(result.model, inertia, k, loads) for v, k in result.variants.items()}
     fitted = replace(result, inertia=inertia, dynamics=dynamics)
-    names = [b.name for b in topology.bodies]
+    names = [b.name for b in result.model.topology.bodies]
 
     def segment_mass(i, bodies) -> float:
         return float(sum(np.asarray(i.mass)[names.index(b)] for b in bodies))
 
-    masses = {seg: (segment_mass(result.inertia, b), segment_mass(inertia, b)) for seg, b in groups.items()}
+    masses = {seg: (segment_mass(result.inertia, b), segment_mass(inertia, b)) for seg, b in _SEGMENT_GROUPS.items()}
     residuals = {"before": _residual_summary(result.dynamics["consistent"]),
                  "after": _residual_summary(dynamics["consistent"])}  # fmt: skip
     fitted = replace(fitted, checks=result.checks | _dynamic_checks(fitted, result.subject["mass_kg"]))
