@@ -4,7 +4,8 @@ them, with matplotlib's Agg backend and a temporary working directory.
 Each notebook ends with assertions on its own numbers against independent truth — the walking
 trial's documented checks (constraints after projection, the adult plantarflexor peak, joint
 centres against the static calibration), and for the ISB running data the exact moments and
-the 20-seed comparison of the variants its text states — so a change to gaitjax that makes a
+the 20-seed comparison of the variants its text states, and for parameter fitting the gradient
+checks, the synthetic mass recovery and the walking trial's residuals before and after — so a change to gaitjax that makes a
 notebook's text wrong fails here, not only one that makes it crash.
 
 Needs `nbclient`, `nbformat` and `ipykernel` (the `test` extra).
@@ -27,7 +28,9 @@ TIMEOUT_S = 900  # per cell; the walking trial's one pipeline call compiles for 
 
 
 def test_there_are_notebooks():
-    assert {"01_walking_trial.ipynb", "02_consistency_experiment.ipynb"} <= {p.name for p in NOTEBOOKS}
+    assert {"01_walking_trial.ipynb", "02_consistency_experiment.ipynb", "03_parameter_fitting.ipynb"} <= {
+        p.name for p in NOTEBOOKS
+    }
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
