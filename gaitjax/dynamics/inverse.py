@@ -40,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..kinematics.constraints import local_jacobian, phi_q
-from ..kinematics.solve import block_inverses
+from ..kinematics.solve import block_inverses, map_frames
 from ..model import Model, Topology
 from .expanded import expansion, phi_expanded
 from .inertia import BodyInertia
@@ -51,7 +51,6 @@ from .tree import layout
 __all__ = ["Column", "InverseDynamics", "inverse_dynamics", "support_moment", "InertiaError"]
 
 
-CHUNK = 128  # frames vmapped together: 512 at once stalls XLA on CPU (seen at 1000 frames)
 
 
 class InertiaError(ValueError):
@@ -263,7 +262,7 @@ def _run(model, inertia, loads, gravity, t, q, qd, qdd, method):
     frame = _tree_frame if method == "tree" else _dense_frame
     fn = partial(frame, model, inertia, loads, gravity)
     frames = (q, qd, qdd, loads.force, loads.point, loads.moment)
-    lam, res, rf, rm, bf, bmom = jax.lax.map(lambda x: fn(*x), frames, batch_size=CHUNK)
+    lam, res, rf, rm, bf, bmom = map_frames(lambda x: fn(*x), frames)
     n_dot = len(model.topology.dot_rows)
     return InverseDynamics(model.topology, method, t, lam, res, -lam[:, n_dot:], rf, rm, bf, bmom)
 

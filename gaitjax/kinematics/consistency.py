@@ -29,7 +29,7 @@ from .measure import (
     model_from_coordinates,
     stack_points,
 )
-from .solve import resolve_method, solve_frame
+from .solve import map_frames, resolve_method, solve_frame
 
 __all__ = [
     "Kinematics",
@@ -192,11 +192,6 @@ def calibrate(topology: Topology, points: Mapping[str, np.ndarray], t) -> Model:
     return model
 
 
-#: Frames solved together. Each chunk's Newton loop runs as long as its slowest frame, and
-#: only one chunk's Jacobians are alive at a time.
-CHUNK = 128
-
-
 @partial(jax.jit, static_argnames=("given", "method", "tol", "max_iter"))
 def _consistency(model: Model, P, V, t, given: tuple, method: str, tol: float, max_iter: int):
     topo = model.topology
@@ -207,7 +202,7 @@ def _consistency(model: Model, P, V, t, given: tuple, method: str, tol: float, m
     theta = jnp.where(angular, jnp.unwrap(theta, axis=0), theta)
     motion = fit_spline(t, theta)
     frame = partial(solve_frame, model, motion, method=method, tol=tol, max_iter=max_iter)
-    fs = jax.lax.map(lambda x: frame(*x), (q_measured, t), batch_size=CHUNK)
+    fs = map_frames(lambda x: frame(*x), (q_measured, t))
     finite = jnp.isfinite(fs.q).all(1) & jnp.isfinite(fs.qd).all(1) & jnp.isfinite(fs.qdd).all(1)
     return KinematicsSolution(
         topology=topo,
