@@ -224,6 +224,13 @@ def _plate(forces) -> tuple[np.ndarray, np.ndarray]:
     return f, m
 
 
+def _ground_loads(topology, ground: Mapping[str, tuple[np.ndarray, np.ndarray]]):
+    """`Loads` of each side's ground reaction on ``foot_<side>``: force `(T, 3)` at the lab
+    origin plus its moment `(T, 3)` about the origin."""
+    return make_loads(topology, {f"ground_{s}": Load(f"foot_{s}", force=f, point=np.zeros_like(f), moment=m)
+                                 for s, (f, m) in ground.items()})  # fmt: skip
+
+
 def _marker_cutoff(x, fs: float, cutoff, search_range):
     """The markers' cut-off (Hz) and the `ResidualAnalysis` behind it (``None`` if given)."""
     if cutoff != "residual":
@@ -333,8 +340,7 @@ def analyze_sagittal(
 
     # 2–3. Consistent kinematics (and the two comparison variants), then inverse dynamics with
     # gravity and the ground reaction (force at the origin + its moment).
-    origin = np.zeros_like(force)
-    ground = make_loads(topology, {"ground": Load(f"foot_{side}", force=force, point=origin, moment=moment)})
+    ground = _ground_loads(topology, {side: (force, moment)})
     model, inertia, kin, variants, dynamics = _kinematics_and_dynamics(
         topology, points_f, t, lambda _: _body_inertia(topology, segments), lambda _: ground, timings, progress)
     subject = {"model": "sagittal", "side": side}
@@ -381,9 +387,12 @@ def _prepare(trial: MarkerTrial, needed, max_gap: int):
 
 
 def _segment_lengths(points: Mapping[str, np.ndarray]) -> dict[str, float]:
-    """Trial-average length (m) of each whole-body segment (`SEGMENTS` endpoints)."""
+    """Trial-average length (m) of each whole-body segment (`SEGMENTS` endpoints) whose points
+    are all in `points` (name → `(T, 3)`)."""
     out = {}
     for seg, (_, _, a, b) in WB_SEGMENTS.items():
+        if not all(n in points for n in a + b):
+            continue
         pa = np.mean([points[n] for n in a], axis=0)
         pb = np.mean([points[n] for n in b], axis=0)
         out[seg] = float(np.mean(np.linalg.norm(pb - pa, axis=1)))
@@ -498,9 +507,7 @@ def analyze_trial(
         lengths = {seg: float(np.mean(np.linalg.norm(data[b] - data[a], axis=1)))
                    for seg, (a, b) in _sagittal_segment_points(side).items()}  # fmt: skip
         inertia, sides = _body_inertia(topology, _sagittal_segments(height, mass, side, segments, lengths)), side
-    origin = np.zeros((len(t), 3))
-    loads = make_loads(topology, {f"ground_{s}": Load(f"foot_{s}", force=ground[s][0], point=origin,
-                                                      moment=ground[s][1]) for s in sides})  # fmt: skip
+    loads = _ground_loads(topology, {s: ground[s] for s in sides})
     timings["model"] = time.perf_counter() - start
 
     calibrated, inertia, kin, variants, dynamics = _kinematics_and_dynamics(
@@ -531,9 +538,9 @@ def _sagittal_segments(height: float, mass: float, side: str, segments, lengths:
     """Planar segment data of the sagittal leg from de Leva (`gaitjax.models.whole_body`) at the
     measured `lengths`, with `segments` overrides. The foot body runs ankle → toe: its centre
     of mass is de Leva's (on the heel → toe line) projected onto that line."""
-    wb_lengths = {f"{seg}_{side}": lengths[f"{seg}_{side}"] for seg in ("thigh", "shank")}
-    wb = whole_body(height, mass, _subject_segments(segments, wb_lengths))
-    P = standing_points(height, load_overrides(_subject_segments(segments, wb_lengths), WB_SEGMENTS))
+    table = _subject_segments(segments, {f"{seg}_{side}": lengths[f"{seg}_{side}"] for seg in ("thigh", "shank")})
+    wb = whole_body(height, mass, table)
+    P = standing_points(height, load_overrides(table, WB_SEGMENTS))
     out = {}
     for body, (a, b) in _sagittal_segment_points(side).items():
         seg = wb.segments[body]
@@ -561,12 +568,9 @@ def _lab_checks(result: Result, reactions, mass: float) -> dict:
         "plates_untouched": list(reactions.untouched),
     }
     if lm.static_points and result.subject["model"] == "whole-body":
-        sp = lm.static_points
+        static = _segment_lengths({n: p[None] for n, p in lm.static_points.items()})
         checks["segment_length_trial_minus_static_mm"] = {
-            seg: float(1e3 * (L - np.linalg.norm(np.mean([sp[n] for n in b], 0) - np.mean([sp[n] for n in a], 0))))
-            for seg, (_, _, a, b) in WB_SEGMENTS.items() for L in [result.subject["segment_lengths_m"][seg]]
-            if all(n in sp for n in a + b)
-        }  # fmt: skip
+            seg: float(1e3 * (result.subject["segment_lengths_m"][seg] - L)) for seg, L in static.items()}
     return checks | _dynamic_checks(result, mass)
 
 
@@ -616,9 +620,7 @@ def subject_problem(result: Result, free=("mass", "com")):
     if result.subject.get("model") != "whole-body":
         raise ValueError("fit_subject fits the whole-body model's segments; this result is not whole-body")
     topology = result.model.topology
-    origin = np.zeros((len(result.t), 3))
-    loads = make_loads(topology, {f"ground_{s}": Load(f"foot_{s}", force=f, point=origin, moment=m)
-                                  for s, (f, m) in result.ground.items()})  # fmt: skip
+    loads = _ground_loads(topology, result.ground)
     trial = fitting.make_trial(topology, dict(result.points) | dict(result.landmarks.vectors), result.t, loads)
     problem = fitting.fit_problem(result.model, [trial], inertia=result.inertia, free=free, groups=_SEGMENT_GROUPS,
                                   weights=fitting.Weights(tracking=0.0, prior=SUBJECT_PRIOR))  # fmt: skip

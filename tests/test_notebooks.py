@@ -5,8 +5,9 @@ Each notebook ends with assertions on its own numbers against independent truth 
 trial's documented checks (constraints after projection, the adult plantarflexor peak, joint
 centres against the static calibration), and for the ISB running data the exact moments and
 the 20-seed comparison of the variants its text states, and for parameter fitting the gradient
-checks, the synthetic mass recovery and the walking trial's residuals before and after — so a change to gaitjax that makes a
-notebook's text wrong fails here, not only one that makes it crash.
+checks, the synthetic mass recovery and the walking trial's residuals before and after — so a
+change to gaitjax that makes a notebook's text wrong fails here, not only one that makes it
+crash.
 
 Needs `nbclient`, `nbformat` and `ipykernel` (the `test` extra).
 """

@@ -16,7 +16,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..kinematics.constraints import row_slots
-from ..kinematics.solve import ownership
+from ..kinematics.solve import owned_blocks
 from ..model import Topology
 
 __all__ = ["Layout", "layout"]
@@ -71,25 +71,14 @@ def layout(topology: Topology) -> Layout:
 
 
 def _blocks(topology: Topology) -> tuple[Block, ...] | None:
-    owned_by = ownership(topology)
-    if owned_by is None:
+    owned = owned_blocks(topology)
+    if owned is None:
         return None
-    owner, row_owner = owned_by
-    level = topology.body_levels
     slots = row_slots(topology)
-    groups: dict[tuple[int, int], list[int]] = {}
-    for b in range(len(topology.bodies)):
-        n_own = int(np.sum(owner == b))
-        if np.sum(row_owner == b) != 3 * n_own:
-            return None
-        if n_own:
-            groups.setdefault((level[b], n_own), []).append(b)
     blocks = []
-    for _, bodies in sorted(groups.items(), reverse=True):
-        rows = np.stack([np.nonzero(row_owner == b)[0] for b in bodies])
-        cols = np.stack([np.nonzero(owner == b)[0] for b in bodies])
+    for _, (rows, cols) in sorted(owned.items(), reverse=True):
         local = np.full(rows.shape + (slots.shape[1],), -1, dtype=np.int32)
-        for i in range(len(bodies)):
+        for i in range(len(rows)):
             for c, s in enumerate(cols[i]):
                 local[i][slots[rows[i]] == s] = c
         blocks.append(Block(rows, cols, local))

@@ -81,31 +81,42 @@ def ownership(topology: Topology) -> tuple[np.ndarray, np.ndarray] | None:
     return owner, np.array(row_owner)
 
 
-@lru_cache(maxsize=64)
-def tree_structure(topology: Topology) -> TreeStructure | None:
-    """The tree layout of `topology`, or `None` when ``Φ_q`` has no such structure (closed
-    loops, redundant constraints): those models use the dense path."""
+def owned_blocks(topology: Topology) -> dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] | None:
+    """The diagonal blocks of ``Φ_q`` in the tree order: ``(depth, C)`` → ``(rows, slots)``,
+    `(nb, 3C)` and `(nb, C)`, of the bodies of that depth owning ``C`` slots each (`ownership`);
+    `None` when a body's block is not square (closed loops, redundant or missing rows)."""
     owned_by = ownership(topology)
     if owned_by is None:
         return None
     owner, row_owner = owned_by
     level = topology.body_levels
-    slots = row_slots(topology)
-    by_level: dict[int, dict[int, list]] = {}
+    groups: dict[tuple[int, int], list] = {}
     for b in range(len(topology.bodies)):
         rows, own = np.nonzero(row_owner == b)[0], np.nonzero(owner == b)[0]
         if len(rows) != 3 * len(own):
-            return None  # not square: redundant or missing constraints
+            return None
         if len(own):
-            by_level.setdefault(level[b], {}).setdefault(len(own), []).append((rows, own))
+            groups.setdefault((level[b], len(own)), []).append((rows, own))
+    return {key: (np.stack([r for r, _ in g]), np.stack([o for _, o in g])) for key, g in groups.items()}
+
+
+@lru_cache(maxsize=64)
+def tree_structure(topology: Topology) -> TreeStructure | None:
+    """The tree layout of `topology`, or `None` when ``Φ_q`` has no such structure (closed
+    loops, redundant constraints): those models use the dense path."""
+    blocks = owned_blocks(topology)
+    if blocks is None:
+        return None
+    slots = row_slots(topology)
+    by_level: dict[int, list] = {}
+    for (depth, _), block in sorted(blocks.items()):
+        by_level.setdefault(depth, []).append(block)
     position = np.zeros(topology.n_slots + 1, dtype=np.int32)  # 0: the zero row
     filled = 1
     levels = []
     for _, by_size in sorted(by_level.items()):
         groups, solved_here = [], []
-        for _, blocks in sorted(by_size.items()):
-            rows = np.stack([r for r, _ in blocks])
-            owned = np.stack([o for _, o in blocks])
+        for rows, owned in by_size:
             row_slot = slots[rows]  # (nb, 3C, S)
             own = (row_slot[..., None] == owned[:, None, None, :]).astype(np.float64)
             groups.append(_Group(rows, own, position[row_slot]))  # sees nearer depths only
