@@ -110,7 +110,7 @@ def _analyze_isb(args: argparse.Namespace) -> int:
     sampled like a lab would (markers at `--rate` with `--noise` mm, the plate at `--force-rate`)."""
     from gaitjax.examples import isb_running
     from gaitjax.examples.isb import SEGMENTS
-    from gaitjax.pipeline import analyze_sagittal
+    from gaitjax.pipeline import VARIANTS, analyze_sagittal
     from gaitjax.report import write_outputs
 
     trial = isb_running()
@@ -128,7 +128,7 @@ def _analyze_isb(args: argparse.Namespace) -> int:
     print("max |Φ| before / after projection: {before_projection:.3e} / {after_projection:.3e}".format(
         **summary["max_constraint_violation"]))
     stance = trial.force[::step, 1] > 0
-    for variant in ("consistent", "nonconsistent", "mixed"):
+    for variant in VARIANTS:
         m = result.joint_moments(variant)
         rms = {j: float(np.sqrt(np.mean((m[j][stance] - truth[j][stance]) ** 2))) for j in truth}
         print(f"  RMS error over stance, {variant:13s}: " + ", ".join(f"{j} {v:.2f} N·m" for j, v in rms.items()))

@@ -17,12 +17,20 @@ result = analyze_sagittal(points, t, forces, force_t, segments=SEGMENTS)        
    joint moments at impact. The plate's force and its moment about the lab origin are filtered
    (they are linear in the plate's outputs; a centre of pressure is not, and is undefined in
    swing), at the plate's own rate, and only then resampled to the marker frames.
-2. **Consistent kinematics.** Calibrate the model (trial-average lengths), project every frame
-   onto ``Φ(q, t) = 0``, then solve ``Φ_q q̇ = ν`` and ``Φ_q q̈ = γ``.
+2. **Consistent kinematics.** Calibrate the model (trial-average lengths) and project every
+   frame onto ``Φ(q, t) = 0`` (drivers: cubic splines of the measured angles). Velocities and
+   accelerations: the cubic-spline derivatives of the filtered measured coordinates, projected
+   mass-orthogonally onto ``Φᴿ_q q̇ = 0`` and ``Φᴿ_q q̈ = γᴿ`` of the rigid-body and joint rows
+   (`gaitjax.dynamics.mass_orthogonal_kinematics`). They stay linear in the filtered data and so
+   pair with the equally filtered ground reaction; the paper's ``Φ_q q̇ = ν``, ``Φ_q q̈ = γ``
+   from the drivers' splines (the ``drivers`` variant) differentiate angles of the filtered
+   points, a nonlinear filter that the force did not go through (measured in
+   `tests/test_pipeline_isb.py` and notebook 02).
 3. **Inverse dynamics.** ``Φ_qᵀ λ = g − M q̈ − …`` with gravity and the ground load on each
    foot (plates assigned to the foot standing on them).
-4. **Report.** Joint moments, reactions, residuals, and the two comparison variants the
-   paper's argument needs, from the same filtered points:
+4. **Report.** Joint moments, reactions, residuals, and the comparison variants the paper's
+   argument needs, from the same filtered points (`VARIANTS`):
+   - ``drivers``: the consistent positions with the paper's ``Φ_q q̇ = ν``, ``Φ_q q̈ = γ``;
    - ``nonconsistent``: cubic-spline derivatives of the filtered (measured) coordinates;
    - ``mixed``: the consistent positions with cubic-spline derivatives of them.
 
@@ -50,7 +58,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import fitting
-from .dynamics import BodyInertia, Load, inverse_dynamics, make_loads, support_moment
+from .dynamics import BodyInertia, Load, inverse_dynamics, make_loads, mass_orthogonal_kinematics, support_moment
 from .kinematics import (
     Kinematics,
     KinematicsSolution,
@@ -76,7 +84,7 @@ from .signal.spline import fit_spline
 __all__ = ["Result", "SubjectFit", "VARIANTS", "analyze_sagittal", "analyze_trial", "facing_axis", "fit_subject",
            "subject_problem"]  # fmt: skip
 
-VARIANTS = ("consistent", "nonconsistent", "mixed")
+VARIANTS = ("consistent", "drivers", "nonconsistent", "mixed")
 
 
 @dataclass(frozen=True, eq=False)
@@ -91,7 +99,8 @@ class Result:
     - `ground`: side → (force `(T, 3)` N, its moment about the lab origin `(T, 3)` N·m),
       filtered, at the marker frames.
     - `model`: the calibrated `Model`; `inertia`: its `BodyInertia`.
-    - `kinematics`: the consistent `KinematicsSolution`; `variants`: variant name (see
+    - `kinematics`: the projection's `KinematicsSolution` (consistent positions, convergence;
+      its ``q̇``, ``q̈`` are the ``drivers`` variant); `variants`: variant name (see
       `VARIANTS`) → `Kinematics`; `dynamics`: variant name → `InverseDynamics`.
     - `joints`: side → ``hip``/``knee``/``ankle`` → (column key, sign that makes it positive in
       extension / plantarflexion, for Winter's support moment).
@@ -261,13 +270,16 @@ def _kinematics_and_dynamics(topology, points, t, inertia_of, loads_of, timings,
     then the multipliers. `inertia_of(model)` and `loads_of(model)` build what depends on the
     calibrated model. **Returns:** ``(model, inertia, kinematics, variants, dynamics)``."""
     model = _timed(timings, "calibrate", progress, calibrate, topology, points, t)
-    kin = _timed(timings, "consistent_kinematics", progress, consistent_kinematics, model, points, t)
+    kin = _timed(timings, "consistent_positions", progress, consistent_kinematics, model, points, t)
+    measured = _timed(timings, "spline_kinematics", progress, spline_kinematics, topology, points, t)
+    inertia, loads = inertia_of(model), loads_of(model)
     variants = {
-        "consistent": kin,
-        "nonconsistent": _timed(timings, "spline_kinematics", progress, spline_kinematics, topology, points, t),
+        "consistent": _timed(timings, "consistent_kinematics", progress, mass_orthogonal_kinematics, model, inertia,
+                             kin, measured),
+        "drivers": kin,
+        "nonconsistent": measured,
         "mixed": _timed(timings, "mixed_kinematics", progress, _spline_derivatives, kin),
     }
-    inertia, loads = inertia_of(model), loads_of(model)
     dynamics = {
         v: _timed(timings, f"inverse_dynamics_{v}", progress, inverse_dynamics, model, inertia, k, loads)
         for v, k in variants.items()
@@ -623,7 +635,8 @@ def subject_problem(result: Result, free=("mass", "com")):
     loads = _ground_loads(topology, result.ground)
     trial = fitting.make_trial(topology, dict(result.points) | dict(result.landmarks.vectors), result.t, loads)
     problem = fitting.fit_problem(result.model, [trial], inertia=result.inertia, free=free, groups=_SEGMENT_GROUPS,
-                                  weights=fitting.Weights(tracking=0.0, prior=SUBJECT_PRIOR))  # fmt: skip
+                                  weights=fitting.Weights(tracking=0.0, prior=SUBJECT_PRIOR),
+                                  derivatives="mass-orthogonal")  # fmt: skip
     return problem, problem.bounds(**{k: v for k, v in SUBJECT_BOUNDS.items() if k in free}), loads
 
 
@@ -639,14 +652,18 @@ def fit_subject(
     a prior toward the table (`SUBJECT_PRIOR`) keep the segments plausible, since marker and
     model errors, not masses alone, make most of a real trial's residuals. `optimizer`: any
     optax transformation (default Adam, cosine-decayed). **Returns:** the `Result` with the
-    fitted inertia (inverse dynamics re-run for every variant) and a `SubjectFit`."""
+    fitted inertia (the mass-orthogonal projection and the inverse dynamics of every variant
+    re-run) and a `SubjectFit`. The objective's kinematics are the ``consistent`` variant's
+    (``derivatives="mass-orthogonal"``)."""
     if progress is not None:
         progress("fit (compiling the objective's gradient)")
     problem, bounds, loads = subject_problem(result, free)
     report = fitting.fit(problem, optimizer=optimizer, steps=steps, bounds=bounds)
     _, inertia = problem.apply(report.params)
-    dynamics = {v: inverse_dynamics(result.model, inertia, k, loads) for v, k in result.variants.items()}
-    fitted = replace(result, inertia=inertia, dynamics=dynamics)
+    variants = result.variants | {"consistent": mass_orthogonal_kinematics(result.model, inertia, result.kinematics,
+                                                                           result.variants["nonconsistent"])}
+    dynamics = {v: inverse_dynamics(result.model, inertia, k, loads) for v, k in variants.items()}
+    fitted = replace(result, inertia=inertia, variants=variants, dynamics=dynamics)
     names = [b.name for b in result.model.topology.bodies]
 
     def segment_mass(i, bodies) -> float:

@@ -6,8 +6,9 @@ paths = write_outputs(result, "out/")
 
 - `moments.csv`: `time`, one column per driver named as in the model (N·m; N for the base
   translations; positive tends to increase the coordinate), `support_<side>` (Winter's support
-  moment, extensors +); `moments_nonconsistent.csv`, `moments_consistent_positions.csv`: the
-  same from the two comparison variants.
+  moment, extensors +); `moments_drivers.csv`, `moments_nonconsistent.csv`,
+  `moments_consistent_positions.csv`: the same from the comparison variants
+  (`gaitjax.pipeline.VARIANTS`).
 - `reactions.csv`: every joint's reaction force and moment (lab axes).
 - `residuals.csv`: base residual force and moment of each variant; max|Φ| before and after the
   projection; Newton–Raphson iterations.
@@ -15,7 +16,7 @@ paths = write_outputs(result, "out/")
   model's anatomical angles in degrees).
 - `summary.json`: subject, cut-offs, constraint violation, convergence, checks, timings.
 - with a fit (`gaitjax analyze --fit`): `fit.json`, `fit.png`.
-- `moments.png` (per side: hip, knee, ankle and support moments of the three variants, the
+- `moments.png` (per side: hip, knee, ankle and support moments of the four variants, the
   paper's Figs 10–13), `residuals.png` (base residuals), `constraints.png` (max|Φ|).
 
 matplotlib is imported only here, with the Agg backend.
@@ -35,7 +36,9 @@ from .pipeline import VARIANTS, Result
 
 __all__ = ["write_outputs"]
 
-_LABELS = {"consistent": "consistent", "nonconsistent": "non-consistent", "mixed": "consistent positions"}
+_LABELS = {"consistent": "consistent", "drivers": "consistent, drivers' splines", "nonconsistent": "non-consistent",
+           "mixed": "consistent positions"}  # fmt: skip
+_STYLES = {"consistent": "-", "drivers": "-.", "nonconsistent": "--", "mixed": ":"}
 
 
 def _table(columns: dict[str, tuple[np.ndarray, str | None]]) -> Table:
@@ -88,6 +91,7 @@ def write_outputs(result: Result, out, *, truth: dict[str, np.ndarray] | None = 
     write_csv(path("moments.csv"), _moments_table(result, "consistent"))
     write_csv(path("moments_nonconsistent.csv"), _moments_table(result, "nonconsistent"))
     write_csv(path("moments_consistent_positions.csv"), _moments_table(result, "mixed"))
+    write_csv(path("moments_drivers.csv"), _moments_table(result, "drivers"))
     res = result.dynamics["consistent"]
     cols = {"time": (result.t, "s")}
     for key, col in res.labels():
@@ -145,8 +149,8 @@ def _plot_moments(result: Result, png: str, truth) -> None:
     for row, s in zip(axes, sides, strict=True):
         m = {v: result.joint_moments(v, s) for v in VARIANTS}
         for ax, joint in zip(row, ("hip", "knee", "ankle", "support"), strict=True):
-            for v, style in zip(VARIANTS, ("-", "--", ":"), strict=True):
-                ax.plot(result.t, m[v][joint], style, label=_LABELS[v])
+            for v in VARIANTS:
+                ax.plot(result.t, m[v][joint], _STYLES[v], label=_LABELS[v])
             if truth is not None and s == sides[0] and joint in truth:
                 ax.plot(result.t, truth[joint], "k", lw=0.8, label="true")
             key = result.joints[s].get(joint, ("support",))[0]
@@ -163,10 +167,10 @@ def _plot_moments(result: Result, png: str, truth) -> None:
 def _plot_residuals(result: Result, png: str) -> None:
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.6), sharex=True)
-    for v, style in zip(VARIANTS, ("-", "--", ":"), strict=True):
+    for v in VARIANTS:
         d = result.dynamics[v]
-        axes[0].plot(result.t, np.linalg.norm(np.asarray(d.base_force), axis=1), style, label=_LABELS[v])
-        axes[1].plot(result.t, np.linalg.norm(np.asarray(d.base_moment), axis=1), style, label=_LABELS[v])
+        axes[0].plot(result.t, np.linalg.norm(np.asarray(d.base_force), axis=1), _STYLES[v], label=_LABELS[v])
+        axes[1].plot(result.t, np.linalg.norm(np.asarray(d.base_moment), axis=1), _STYLES[v], label=_LABELS[v])
     axes[0].set_ylabel("|base residual force| (N)")
     axes[1].set_ylabel("|base residual moment| (N·m)")
     for ax in axes:

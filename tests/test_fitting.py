@@ -12,7 +12,7 @@ from conftest import as_data, exact_trial
 
 import gaitjax
 from gaitjax import fitting
-from gaitjax.dynamics import BodyInertia, Load, make_loads
+from gaitjax.dynamics import BodyInertia, Load, inverse_dynamics, make_loads, mass_orthogonal_kinematics
 from gaitjax.models.whole_body import SEGMENTS, whole_body
 from gaitjax.testing import ExactTree
 from gaitjax.testing.models import double_pendulum, smooth_motion
@@ -83,6 +83,32 @@ def test_gradient_matches_finite_differences_for_every_kind(kinematic_problem, i
         _, grad = problem.value_and_grad(params)
         for kind in problem.free:
             fd_check(problem, params, grad, kind)
+
+
+def test_mass_orthogonal_derivatives(pendulum_trial):
+    """``derivatives="mass-orthogonal"``: gradients through the metric ``M(p)`` and the measured
+    coordinates (offsets) against central differences, and the base residuals at the table equal
+    those of the public pipeline functions run outside the fit."""
+    tree, trial, inertia = pendulum_trial
+    problem = fitting.fit_problem(tree.model, [trial], inertia=inertia, free=(*INERTIAL, "offsets"),
+                                  derivatives="mass-orthogonal")  # fmt: skip
+    params = _away(problem)
+    _, grad = problem.value_and_grad(params)
+    for kind in problem.free:
+        fd_check(problem, params, grad, kind)
+    out = problem.evaluate(problem.initial)[0]
+    topo, t = tree.topology, np.asarray(trial.t)
+    data = {n: np.asarray(trial.points[:, i]) for i, n in enumerate(topo.point_names)}
+    vectors = topo.slot_names[topo.n_points:]
+    data |= {n: np.asarray(trial.vectors[:, i]) for i, n in enumerate(vectors) if trial.given[i]}
+    positions = gaitjax.consistent_kinematics(tree.model, data, t)
+    kin = mass_orthogonal_kinematics(tree.model, inertia, positions, gaitjax.spline_kinematics(topo, data, t))
+    res = inverse_dynamics(tree.model, inertia, kin, trial.loads)
+    for key in ("base_force", "base_moment"):
+        np.testing.assert_allclose(out[key], getattr(res, key), atol=1e-8 * np.abs(np.asarray(out[key])).max())
+    with pytest.raises(ValueError, match="derivatives='drivers'"):
+        fitting.fit_problem(tree.model, [trial], inertia=inertia, free=("mass", "drivers"),
+                            derivatives="mass-orthogonal")  # fmt: skip
 
 
 def test_implicit_gradient_matches_unrolled_newton(pendulum_trial, kinematic_problem):

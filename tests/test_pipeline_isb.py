@@ -7,10 +7,11 @@ central differences of the filtered marker positions and angles), its markers an
 filtered at the same cut-off; it is checked exact on the noise-free 10 kHz data first.
 
 Found at the residual-analysis cut-off (11.42 Hz), RMS over stance (N·m), hip / knee / ankle:
-consistent 7.24 / 4.06 / 7.82; non-consistent 6.35 / 3.85 / 7.88; consistent positions with
-spline derivatives 7.31 / 4.12 / 7.82; the classic Newton–Euler 9.04 / 3.64 / 8.05. The
-issue's 14 / 7.5 / 6 is met at the hip and knee; the ankle's 6 is not reached at that
-cut-off by any method here (see test docstrings).
+consistent (mass-orthogonal) 6.30 / 3.83 / 7.81; the paper's drivers' splines 7.24 / 4.06 /
+7.82; non-consistent 6.35 / 3.85 / 7.88; consistent positions with spline derivatives 7.31 /
+4.12 / 7.82; the classic Newton–Euler 9.04 / 3.64 / 8.05. The issue's 14 / 7.5 / 6 is met at
+the hip and knee; the ankle's 6 is not reached at that cut-off by any method here (see test
+docstrings).
 """
 
 import csv
@@ -106,12 +107,13 @@ def test_isb_moments_against_truth_and_classic(lab):
     """Ours against the truth, the issue's numbers and a classic Newton–Euler at the same cut-off.
 
     Asserted: hip and knee within the issue's 14 and 7.5 N·m for every variant; the consistent
-    hip and ankle no worse than the classic method's; the knee within 15% of it (4.06 vs 3.64
-    N·m: the calibrated, fixed segment lengths cost a little at the knee). Not reached: the
-    issue's 6 N·m at the ankle — at this cut-off the classic method itself gives 8.05 N·m and
-    ours 7.82; it is met at 15 Hz (5.6 N·m), not asserted here. Consistent vs non-consistent:
-    the ankle is as good (7.82 vs 7.88), the hip and knee are worse (7.24 vs 6.35, 4.06 vs
-    3.85) — reported, asserted only within 20%.
+    variant no worse than the non-consistent one at every joint (6.30 / 3.83 / 7.81 vs 6.35 /
+    3.85 / 7.88), no worse than the classic method at the hip and ankle, and within 10% of it at
+    the knee (3.83 vs 3.64 N·m: the classic method's central differences of central differences
+    smooth more than the paper's cubic-spline derivatives; with spline derivatives the classic
+    knee is 4.49 N·m over 10 seeds, with central differences 3.91). Not reached: the issue's
+    6 N·m at the ankle — at this cut-off the classic method itself gives 8.05 N·m and ours 7.81.
+    The paper's driver-spline derivatives are worse at hip and knee (7.24, 4.06): reported.
     """
     data, points, t, forces, result, stance = lab
     truth = data.moments[::100]
@@ -124,18 +126,19 @@ def test_isb_moments_against_truth_and_classic(lab):
         for j in ("hip", "knee"):
             assert rms[v][j] <= ISSUE_RMS[j], (v, j, rms[v][j])
     ours = rms["consistent"]
-    assert ours["hip"] <= classic["hip"] and ours["ankle"] <= classic["ankle"], (ours, classic)
-    assert ours["knee"] <= 1.15 * classic["knee"], (ours, classic)
-    assert ours["ankle"] <= 1.35 * ISSUE_RMS["ankle"]  # 7.82 vs 6: see the docstring
     for j in JOINTS:
-        assert ours[j] <= 1.2 * rms["nonconsistent"][j], (j, ours[j], rms["nonconsistent"][j])
+        assert ours[j] <= rms["nonconsistent"][j], (j, ours[j], rms["nonconsistent"][j])
+    assert ours["hip"] <= classic["hip"] and ours["ankle"] <= classic["ankle"], (ours, classic)
+    assert ours["knee"] <= 1.10 * classic["knee"], (ours, classic)
+    assert ours["ankle"] <= 1.35 * ISSUE_RMS["ankle"]  # 7.81 vs 6: see the docstring
 
 
 def test_cli_analyze_writes_everything(tmp_path):
     out = tmp_path / "isb"
     assert main(["analyze", "--example", "isb-running", "--out", str(out)]) == 0
-    expected = ["moments.csv", "moments_nonconsistent.csv", "moments_consistent_positions.csv", "reactions.csv",
-                "residuals.csv", "kinematics.csv", "summary.json", "moments.png", "constraints.png"]  # fmt: skip
+    expected = ["moments.csv", "moments_nonconsistent.csv", "moments_consistent_positions.csv", "moments_drivers.csv",
+                "reactions.csv", "residuals.csv", "kinematics.csv", "summary.json", "moments.png",
+                "constraints.png"]  # fmt: skip
     for name in expected:
         assert (out / name).is_file() and os.path.getsize(out / name) > 0, name
     with open(out / "moments.csv", newline="") as fh:

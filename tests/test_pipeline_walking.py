@@ -18,8 +18,8 @@ from gaitjax.models import whole_body_topology
 
 pytestmark = pytest.mark.slow
 
-FILES = ["moments.csv", "moments_nonconsistent.csv", "moments_consistent_positions.csv", "reactions.csv",
-         "residuals.csv", "kinematics.csv", "summary.json", "moments.png", "residuals.png",
+FILES = ["moments.csv", "moments_nonconsistent.csv", "moments_consistent_positions.csv", "moments_drivers.csv",
+         "reactions.csv", "residuals.csv", "kinematics.csv", "summary.json", "moments.png", "residuals.png",
          "constraints.png"]  # fmt: skip
 
 
@@ -60,7 +60,7 @@ def test_every_file_is_written(walking):
     drivers = list(whole_body_topology().driver_names)
     assert head == ["time", *drivers, "support_r", "support_l"]
     assert values.shape == (151, 1 + 44 + 2) and np.isfinite(values).all()
-    for name in ("moments_nonconsistent.csv", "moments_consistent_positions.csv"):
+    for name in ("moments_nonconsistent.csv", "moments_consistent_positions.csv", "moments_drivers.csv"):
         assert _header(out / name)[0] == head
 
 

@@ -9,6 +9,7 @@ from .inertia import BodyInertia
 from .inverse import Column, InertiaError, InverseDynamics, inverse_dynamics, support_moment
 from .loads import Load, LoadError, Loads, make_loads, no_loads
 from .mass import BodyMass, body_mass, body_mass_matrices, kinetic_energy, mass_matrix
+from .projection import mass_orthogonal_kinematics
 
 __all__ = [
     "BodyInertia",
@@ -25,6 +26,7 @@ __all__ = [
     "kinetic_energy",
     "make_loads",
     "mass_matrix",
+    "mass_orthogonal_kinematics",
     "no_loads",
     "phi_expanded",
     "support_moment",

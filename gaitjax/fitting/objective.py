@@ -2,8 +2,10 @@
 
 For parameters ``p`` (`Parameters`), every trial runs measured points → unit vectors →
 driver histories ``θ(t)`` (cubic splines) → per frame, the consistent ``q*`` of
-``Φ(q, p, θ) = 0`` (implicit derivatives, `gaitjax.fitting.projection`) and ``q̇``, ``q̈`` →
-inverse dynamics → base residual force ``F`` and moment ``M``. Frames are `vmap`ped; trials of
+``Φ(q, p, θ) = 0`` (implicit derivatives, `gaitjax.fitting.projection`) and ``q̇``, ``q̈``
+(`derivatives`: from the drivers' splines, or the measured coordinates' spline derivatives
+projected mass-orthogonally as `gaitjax.pipeline`'s ``consistent`` variant) → inverse
+dynamics → base residual force ``F`` and moment ``M``. Frames are `vmap`ped; trials of
 one subject (any number, any lengths) share the parameters and add up. The objective is
 
     J(p) = w_track · mean |r(q*) + R d − r_meas|² / σ_p²      (points, over frames and points)
@@ -36,6 +38,7 @@ from ..dynamics.inertia import BodyInertia
 from ..dynamics.inverse import _run as _inverse_dynamics
 from ..dynamics.loads import Loads, no_loads
 from ..dynamics.mass import body_kinds
+from ..dynamics.projection import _frame as _mass_orthogonal
 from ..kinematics.consistency import _require_x64, _times
 from ..kinematics.constraints import base_frame, driver_values
 from ..kinematics.measure import check_vectors, measured_coordinates, stack_points
@@ -120,7 +123,8 @@ class FitProblem:
     `trials`; `reference`, `scales` (`Parameters` of the fitted kinds); `gravity` `(3,)`;
     static: `weights` (a change recompiles), `group_of` `(B,)` (each body's mass group, −1: none), `groups`
     (group names), `method`, `tol`, `max_iter`, `unrolled` (0: implicit derivatives of the
-    projection; n > 0: n Newton steps, differentiated through)."""
+    projection; n > 0: n Newton steps, differentiated through), `derivatives` (see
+    `fit_problem`)."""
 
     model: Model
     inertia: BodyInertia | None
@@ -135,6 +139,7 @@ class FitProblem:
     tol: float = 1e-12
     max_iter: int = 20
     unrolled: int = 0
+    derivatives: str = "drivers"
 
     @property
     def free(self) -> tuple[str, ...]:
@@ -192,7 +197,7 @@ class FitProblem:
 jax.tree_util.register_dataclass(
     FitProblem,
     data_fields=["model", "inertia", "trials", "reference", "scales", "gravity"],
-    meta_fields=["weights", "group_of", "groups", "method", "tol", "max_iter", "unrolled"],
+    meta_fields=["weights", "group_of", "groups", "method", "tol", "max_iter", "unrolled", "derivatives"],
 )
 
 
@@ -226,6 +231,7 @@ def fit_problem(
     tol: float = 1e-12,
     max_iter: int = 20,
     unrolled: int = 0,
+    derivatives: str = "drivers",
 ) -> FitProblem:
     """Set up a fit of `free` kinds of parameters to `trials` of one subject.
 
@@ -244,6 +250,10 @@ def fit_problem(
       `consistent_kinematics`.
     - `unrolled`: 0 for implicit derivatives of the projection; ``n > 0`` to run and
       differentiate through ``n`` Newton steps instead (the reference for the implicit path).
+    - `derivatives`: ``"drivers"`` (``Φ_q q̇ = ν``, ``Φ_q q̈ = γ`` from the drivers' splines,
+      the paper's) or ``"mass-orthogonal"`` (the measured coordinates' spline derivatives
+      projected onto the rigid-body rows in the metric of ``M(p)`` at ``q*``,
+      `gaitjax.dynamics.mass_orthogonal_kinematics`).
 
     **Returns:** a `FitProblem`.
     """
@@ -262,6 +272,12 @@ def fit_problem(
         inertia = BodyInertia(*(jnp.asarray(getattr(inertia, k), jnp.float64) for k in ("mass", "com", "inertia")))
         if inertia.mass.shape != (len(topo.bodies),):
             raise ValueError(f"inertia is for {inertia.mass.shape[0]} bodies, the model has {len(topo.bodies)}")
+    if derivatives not in ("drivers", "mass-orthogonal"):
+        raise ValueError(f"derivatives must be 'drivers' or 'mass-orthogonal', got {derivatives!r}")
+    dynamic_terms = inertia is not None and bool(weights.force or weights.moment)
+    if derivatives == "mass-orthogonal" and "drivers" in free and dynamic_terms:
+        raise ValueError("driver corrections move the positions but not the measured coordinates' derivatives "
+                         "that derivatives='mass-orthogonal' projects: fit them with derivatives='drivers'")
     group_of, group_names = _group_index(topo, inertia, groups)
     loose = _pose_read_bases(topo)
     if loose and inertia is not None and (weights.force or weights.moment) and {"lengths", "angles"} & set(free):
@@ -297,7 +313,7 @@ def fit_problem(
     return FitProblem(
         model=model, inertia=inertia, trials=tuple(trials), reference=reference, scales=scales, weights=weights,
         gravity=g, group_of=group_of, groups=group_names, method=resolve_method(topo, method), tol=tol,
-        max_iter=max_iter, unrolled=unrolled,
+        max_iter=max_iter, unrolled=unrolled, derivatives=derivatives,
     )  # fmt: skip
 
 
@@ -380,11 +396,15 @@ def _trial(problem: FitProblem, model: Model, inertia, offsets, drivers, trial: 
     spline = fit_spline(trial.t, theta)
     frame = partial(frame_kinematics, model, method=problem.method, tol=problem.tol, max_iter=problem.max_iter,
                     unrolled=problem.unrolled)
-    if problem.dynamics:
+    if problem.dynamics and problem.derivatives == "drivers":
         q, qd, qdd, err = jax.vmap(lambda th, q, a, b: frame(th, q, rates=(a, b)))(
             spline(trial.t), q0, spline(trial.t, 1), spline(trial.t, 2))
     else:
         q, qd, qdd, err = jax.vmap(frame)(spline(trial.t), q0)
+    if problem.dynamics and problem.derivatives == "mass-orthogonal":
+        measured_spline = fit_spline(trial.t, q0)
+        qd, qdd = jax.vmap(partial(_mass_orthogonal, model, inertia))(
+            q, measured_spline(trial.t, 1), measured_spline(trial.t, 2), trial.t)
     X = q.reshape(T, -1, 3)
     model_points = X[:, :P] if offsets is None else X[:, :P] + _offset_vectors(topo, X, offsets)
     out = dict(q=q, phi_max=err, point_error=model_points - trial.points)

@@ -1,0 +1,87 @@
+"""Mass-orthogonal projection of velocities and accelerations onto the constraint equations
+(Bayo & Ledesma 1996, *Nonlinear Dynamics* 9: 113–130): consistent ``q̇``, ``q̈`` nearest a
+reference motion in the kinetic-energy metric.
+
+With ``Φᴿ`` the rigid-body and joint rows of ``Φ`` (time-independent, so ``νᴿ = 0``) and
+``W = M(q) + ε I``:
+
+    q̇ = argmin ½ (q̇ − q̇*)ᵀ W (q̇ − q̇*)   subject to   Φᴿ_q q̇ = 0
+    q̈ = argmin ½ (q̈ − q̈*)ᵀ W (q̈ − q̈*)   subject to   Φᴿ_q q̈ = γᴿ(q, q̇)
+
+i.e. ``x = x* − W⁻¹ Φᴿ_qᵀ (Φᴿ_q W⁻¹ Φᴿ_qᵀ)⁻¹ (Φᴿ_q x* − b)``: Gauss's principle of least
+constraint with the reference's inertial forces as the applied ones. The drivers are left
+out, so the degrees of freedom keep the reference's motion, and ``M (q̈ − q̈*)`` lies in the
+span of ``Φᴿ_qᵀ``: the driver multipliers (net joint moments, base residuals) of ``M q̈`` are
+those of ``M q̈*`` at the same ``q``, and only the rigid-body multipliers take up the part of
+the reference that would deform the bodies (2p1v bodies add a small velocity-dependent
+difference). ``ε = 10⁻⁹ tr(M)/n`` makes ``W`` positive definite where massless bodies leave
+``M`` singular; there it is the plain least-squares projection.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import jax.scipy.linalg as jsl
+import numpy as np
+
+from ..kinematics import Kinematics
+from ..kinematics.constraints import gamma, phi_q
+from ..kinematics.solve import map_frames
+from ..model import Model
+from .inertia import BodyInertia
+from .mass import mass_matrix
+
+__all__ = ["mass_orthogonal_kinematics"]
+
+
+def _zero_motion(n_dof: int):
+    return lambda t: jnp.zeros(n_dof)
+
+
+def _frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
+    """One frame: the projected ``q̇`` and ``q̈``."""
+    topo = model.topology
+    rows = len(topo.dot_rows)
+    motion = _zero_motion(topo.n_dof)  # the rigid-body rows do not depend on the drivers
+    A = phi_q(model, motion, q, t)[:rows]
+    M = mass_matrix(model, inertia, q)
+    W = M + 1e-9 * jnp.trace(M) / M.shape[0] * jnp.eye(M.shape[0])
+    WiAt = jsl.cho_solve(jsl.cho_factor(W), A.T)
+    S = jsl.cho_factor(A @ WiAt)
+
+    def project(x, b):
+        return x - WiAt @ jsl.cho_solve(S, A @ x - b)
+
+    qd = project(qd_ref, jnp.zeros(rows))
+    return qd, project(qdd_ref, gamma(model, motion, q, qd, t)[:rows])
+
+
+@jax.jit
+def _run(model, inertia, t, q, qd_ref, qdd_ref):
+    return map_frames(lambda x: _frame(model, inertia, *x), (q, qd_ref, qdd_ref, t))
+
+
+def mass_orthogonal_kinematics(model: Model, inertia: BodyInertia, positions, reference) -> Kinematics:
+    """Consistent velocities and accelerations at consistent positions, nearest a reference's.
+
+    **Arguments:**
+    - `model`, `inertia`: the calibrated `Model` and its `BodyInertia` (the metric ``M``).
+    - `positions`: anything with `t` `(T,)` and `q` `(T, n)` satisfying the rigid-body rows
+      (e.g. `consistent_kinematics`).
+    - `reference`: anything with `qd`, `qdd` `(T, n)` at the same times (e.g. the spline
+      derivatives of the measured coordinates, `spline_kinematics`).
+
+    **Returns:** `Kinematics` with `positions`' ``q`` and the projected ``q̇``, ``q̈``
+    (``Φᴿ_q q̇ = 0`` and ``Φᴿ_q q̈ = γᴿ`` to rounding).
+    """
+    topo = model.topology
+    t, q = np.asarray(positions.t), jnp.asarray(positions.q)
+    qd_ref, qdd_ref = jnp.asarray(reference.qd), jnp.asarray(reference.qdd)
+    for name, a in (("positions.q", q), ("reference.qd", qd_ref), ("reference.qdd", qdd_ref)):
+        if a.shape != (len(t), topo.n_coordinates):
+            raise ValueError(f"{name} must have shape ({len(t)}, {topo.n_coordinates}) for this model, got {a.shape}")
+    if hasattr(reference, "t") and not np.allclose(np.asarray(reference.t), t, rtol=0.0, atol=1e-9):
+        raise ValueError("positions and reference are at different times; resample one to the other's")
+    qd, qdd = _run(model, inertia, jnp.asarray(t), q, qd_ref, qdd_ref)
+    return Kinematics(topo, jnp.asarray(t), q, qd, qdd)

@@ -1,0 +1,82 @@
+"""Mass-orthogonal velocities and accelerations (`mass_orthogonal_kinematics`) on the 33-body
+humanoid: against the constrained minimum built independently on a null-space basis (SciPy),
+exact motion left unchanged, and the driver moments unchanged by the acceleration projection."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.linalg
+
+import gaitjax  # noqa: F401
+from gaitjax.dynamics import inverse_dynamics, mass_matrix, mass_orthogonal_kinematics
+from gaitjax.kinematics import Kinematics, gamma, phi_q
+from gaitjax.testing.models import humanoid, smooth_motion
+from gaitjax.testing.oracle import exact_kinematics, random_inertia
+
+T = 4
+
+
+@pytest.fixture(scope="module")
+def case():
+    tree = humanoid()
+    t = np.linspace(0.1, 0.6, T)
+    kin = exact_kinematics(tree, smooth_motion(tree, seed=4, amplitude=0.5), t)
+    rng = np.random.default_rng(5)
+    noisy = Kinematics(tree.topology, kin.t, kin.q, kin.qd + 0.3 * rng.standard_normal(kin.qd.shape),
+                       kin.qdd + 5.0 * rng.standard_normal(kin.qdd.shape))  # fmt: skip
+    inertia = random_inertia(tree.topology, seed=2)
+    return tree, kin, noisy, inertia
+
+
+def _constrained_minimum(W, A, b, x_ref):
+    """argmin (x − x_ref)ᵀ W (x − x_ref) subject to A x = b, on a null-space basis of A."""
+    N = scipy.linalg.null_space(A)
+    x0 = np.linalg.lstsq(A, b, rcond=None)[0]
+    z = np.linalg.solve(N.T @ W @ N, N.T @ W @ (x_ref - x0))
+    return x0 + N @ z
+
+
+def test_equals_the_constrained_minimum(case):
+    tree, _, noisy, inertia = case
+    model, rows = tree.model, len(tree.topology.dot_rows)
+    proj = mass_orthogonal_kinematics(model, inertia, noisy, noisy)
+    zero = lambda t: jnp.zeros(tree.topology.n_dof)  # noqa: E731
+    for i in range(T):
+        q = noisy.q[i]
+        A = np.asarray(phi_q(model, zero, q, noisy.t[i]))[:rows]
+        M = np.asarray(mass_matrix(model, inertia, q))
+        W = M + 1e-9 * np.trace(M) / len(M) * np.eye(len(M))
+        qd = _constrained_minimum(W, A, np.zeros(rows), np.asarray(noisy.qd[i]))
+        g = np.asarray(gamma(model, zero, q, qd, noisy.t[i]))[:rows]
+        qdd = _constrained_minimum(W, A, g, np.asarray(noisy.qdd[i]))
+        np.testing.assert_allclose(proj.qd[i], qd, atol=1e-9 * np.abs(qd).max())
+        np.testing.assert_allclose(proj.qdd[i], qdd, atol=1e-9 * np.abs(qdd).max())
+        assert np.abs(A @ np.asarray(proj.qd[i])).max() < 1e-10
+        assert np.abs(A @ np.asarray(proj.qdd[i]) - g).max() < 1e-8
+
+
+def test_consistent_motion_is_unchanged(case):
+    tree, kin, _, inertia = case
+    proj = mass_orthogonal_kinematics(tree.model, inertia, kin, kin)
+    np.testing.assert_allclose(proj.qd, kin.qd, atol=1e-10)
+    np.testing.assert_allclose(proj.qdd, kin.qdd, atol=1e-8)
+
+
+def test_driver_moments_are_those_of_the_reference(case):
+    """Consistent velocities, inconsistent accelerations: the projection moves ``M q̈`` only
+    along the rigid-body rows, so every driver multiplier stays; the rigid-body ones change."""
+    tree, kin, noisy, inertia = case
+    reference = Kinematics(tree.topology, kin.t, kin.q, kin.qd, noisy.qdd)
+    proj = mass_orthogonal_kinematics(tree.model, inertia, kin, reference)
+    a, b = (inverse_dynamics(tree.model, inertia, k) for k in (reference, proj))
+    rows = len(tree.topology.dot_rows)
+    scale = np.abs(np.asarray(a.lam[:, rows:])).max()
+    np.testing.assert_allclose(b.lam[:, rows:], a.lam[:, rows:], atol=1e-9 * scale)
+    assert np.abs(np.asarray(b.lam[:, :rows] - a.lam[:, :rows])).max() > 1e-3 * scale
+
+
+def test_shapes_are_checked(case):
+    tree, kin, _, inertia = case
+    short = Kinematics(tree.topology, kin.t, kin.q, kin.qd[:, :-3], kin.qdd)
+    with pytest.raises(ValueError, match=r"reference.qd must have shape \(4, 138\)"):
+        mass_orthogonal_kinematics(tree.model, inertia, kin, short)
