@@ -117,8 +117,7 @@ def _analyze_isb(args: argparse.Namespace) -> int:
     step, fstep = int(round(10_000 / args.rate)), int(round(10_000 / args.force_rate))
     t, points = _sampled(trial, step, args.noise, args.seed)
     forces = {"force": trial.force[::fstep], "cop": trial.cop_x[::fstep]}
-    cutoff = args.cutoff if args.cutoff == "residual" else float(args.cutoff)
-    result = analyze_sagittal(points, t, forces, trial.t[::fstep], segments=SEGMENTS, cutoff=cutoff,
+    result = analyze_sagittal(points, t, forces, trial.t[::fstep], segments=SEGMENTS, cutoff=args.cutoff,
                               progress=_progress(time.perf_counter()))  # fmt: skip
     truth = dict(zip(("hip", "knee", "ankle"), trial.moments[::step].T, strict=True))
     paths = write_outputs(result, args.out, truth=truth)
@@ -180,6 +179,19 @@ def _guess_map(trial):
     )
 
 
+def _cutoff(value: str) -> str | float:
+    """`--cutoff`: ``residual`` or a positive frequency (Hz)."""
+    if value == "residual":
+        return value
+    try:
+        fc = float(value)
+    except ValueError:
+        fc = float("nan")
+    if not fc > 0:
+        raise argparse.ArgumentTypeError(f"must be 'residual' or a positive frequency in Hz, got {value!r}")
+    return fc
+
+
 def _analyze(args: argparse.Namespace) -> int:
     """A lab trial through the whole-body pipeline (`gaitjax.pipeline.analyze_trial`) — the
     bundled walking trial, or `--markers`/`--forces` files — with every table, the summary and
@@ -212,7 +224,7 @@ def _analyze(args: argparse.Namespace) -> int:
             mass, height = args.mass, args.height
         result = analyze_trial(markers, plates, marker_map=marker_map, static=static, mass=mass, height=height,
                                model=args.model, side=args.side, segments=args.segments,
-                               progress=_progress(start))  # fmt: skip
+                               cutoff=args.cutoff, progress=_progress(start))  # fmt: skip
         fit = None
         if args.fit:
             from gaitjax.pipeline import fit_subject
@@ -267,6 +279,8 @@ def _analyze_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--height", type=float, help="subject height, m")
     parser.add_argument("--up", choices=["y", "z"], help="vertical axis of the files (C3D: read from the file)")
     parser.add_argument("--out", required=True, help="directory to write the results into")
+    parser.add_argument("--cutoff", default="residual", type=_cutoff,
+                        help="low-pass cut-off of markers and plates, Hz, or 'residual' (Winter's residual analysis)")
     parser.add_argument("--fit", action="store_true",
                         help="fit segment masses and centres of mass to the base residuals (whole body)")
     parser.add_argument("--fit-steps", type=int, default=150, help="optimizer steps of --fit")
@@ -275,7 +289,6 @@ def _analyze_arguments(parser: argparse.ArgumentParser) -> None:
     isb.add_argument("--force-rate", type=float, default=1000.0, help="plate rate, Hz (divides 10 kHz)")
     isb.add_argument("--noise", type=float, default=1.0, help="noise added to every marker coordinate, mm")
     isb.add_argument("--seed", type=int, default=0)
-    isb.add_argument("--cutoff", default="residual", help="'residual' or a cut-off in Hz")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -314,6 +314,10 @@ def test_cli_usage_errors(tmp_path, capsys):
     code, err = _cli(capsys, "--markers", GAIT_RAW, "--forces", GAIT_RAW, "--mass", 70, "--height", 1.7,
                      "--out", tmp_path)  # fmt: skip
     assert code == 2 and "gait-raw.c3d: marker(s) RHEE, LHEE are in no frame" in err
+    with pytest.raises(SystemExit) as stop:
+        main(["analyze", "--example", "walking", "--cutoff", "-3", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and "--cutoff: must be 'residual' or a positive frequency in Hz" in err
 
 
 # A plate never touched.

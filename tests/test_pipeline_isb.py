@@ -10,8 +10,8 @@ Found at the residual-analysis cut-off (11.42 Hz), RMS over stance (N·m), hip /
 consistent (mass-orthogonal) 6.30 / 3.83 / 7.81; the paper's drivers' splines 7.24 / 4.06 /
 7.82; non-consistent 6.35 / 3.85 / 7.88; consistent positions with spline derivatives 7.31 /
 4.12 / 7.82; the classic Newton–Euler 9.04 / 3.64 / 8.05. The issue's 14 / 7.5 / 6 is met at
-the hip and knee; the ankle's 6 is not reached at that cut-off by any method here (see test
-docstrings).
+the hip and knee; the ankle's 6 is below the filter's own floor at that cut-off (7.21), and is
+met at 15 Hz (see test docstrings).
 """
 
 import csv
@@ -112,8 +112,10 @@ def test_isb_moments_against_truth_and_classic(lab):
     the knee (3.83 vs 3.64 N·m: the classic method's central differences of central differences
     smooth more than the paper's cubic-spline derivatives; with spline derivatives the classic
     knee is 4.49 N·m over 10 seeds, with central differences 3.91). Not reached: the issue's
-    6 N·m at the ankle — at this cut-off the classic method itself gives 8.05 N·m and ours 7.81.
-    The paper's driver-spline derivatives are worse at hip and knee (7.24, 4.06): reported.
+    6 N·m at the ankle — at this cut-off the classic method itself gives 8.05 N·m, ours 7.81, and
+    the filter alone 7.21 (asserted: no method that filters the force at 11.4 Hz reaches 6; see
+    the next test for 15 Hz). The paper's driver-spline derivatives are worse at hip and knee
+    (7.24, 4.06): reported.
     """
     data, points, t, forces, result, stance = lab
     truth = data.moments[::100]
@@ -130,7 +132,28 @@ def test_isb_moments_against_truth_and_classic(lab):
         assert ours[j] <= rms["nonconsistent"][j], (j, ours[j], rms["nonconsistent"][j])
     assert ours["hip"] <= classic["hip"] and ours["ankle"] <= classic["ankle"], (ours, classic)
     assert ours["knee"] <= 1.10 * classic["knee"], (ours, classic)
-    assert ours["ankle"] <= 1.35 * ISSUE_RMS["ankle"]  # 7.81 vs 6: see the docstring
+    # The ankle's floor at this cut-off: the true moment filtered alone (at 10 kHz) is 7.21 N·m
+    # RMS from itself over stance, more than the issue's 6; ours is within 10% of that floor.
+    floor = butterworth_lowpass(data.moments[:, 2], 1e4, result.cutoff)[::100]
+    floor_rms = float(np.sqrt(np.mean((floor - truth[:, 2])[stance] ** 2)))
+    assert ISSUE_RMS["ankle"] < floor_rms <= ours["ankle"] <= 1.10 * floor_rms, (floor_rms, ours["ankle"])
+
+
+def test_issue_numbers_at_a_cut_off_that_allows_them(lab):
+    """At 15 Hz (residual analysis' 11.4 Hz / 0.75, the ratio of its choice to the
+    error-minimising cut-off, `gaitjax.signal.residual`) the ankle's filter floor is 5.2 N·m and
+    every one of the issue's numbers is met: hip, knee, ankle 5.80 / 2.42 / 5.59 N·m against
+    14 / 7.5 / 6; non-consistent 5.82 / 2.43 / 5.65; the classic method 8.44 / 2.37 / 6.05."""
+    data, points, t, forces, _, stance = lab
+    result = analyze_sagittal(points, t, forces, data.t[::10], segments=SEGMENTS, cutoff=15.0)
+    truth = data.moments[::100]
+    ours, nonconsistent = (_rms(result.joint_moments(v), truth, stance) for v in ("consistent", "nonconsistent"))
+    f, m = _plate(forces)
+    classic = _rms(classic_newton_euler(points, t, f, m[:, 2], 100.0, 15.0, data.t[::10], 1000.0), truth, stance)
+    for j in JOINTS:
+        assert ours[j] <= ISSUE_RMS[j] and ours[j] <= nonconsistent[j], (j, ours, nonconsistent)
+    assert ours["hip"] <= classic["hip"] and ours["ankle"] <= classic["ankle"], (ours, classic)
+    assert ours["knee"] <= 1.05 * classic["knee"], (ours, classic)
 
 
 def test_cli_analyze_writes_everything(tmp_path):
