@@ -6,7 +6,9 @@ Stages (each a function returning a JSON-able dict):
 - `stage_gaitjax`: the 33-body, 44-DOF humanoid (`gaitjax.testing.models.humanoid`) on a
   synthetic gait-like trial (`smooth_motion`, 100 Hz, 5 mm marker noise): consistency
   (`consistent_kinematics`: projection, velocities, accelerations), then inverse dynamics
-  (`inverse_dynamics`, one 40 N push on the right hand); the NumPy per-frame implementation of
+  (`inverse_dynamics`, one 40 N push on the right hand), and the pipeline's mass-orthogonal
+  velocities and accelerations (`mass_orthogonal_kinematics`, tree path); the NumPy per-frame
+  implementation of
   the same consistency on an evenly spaced subset of the frames; Pinocchio's RNEA on the
   equivalent model and the exact motion (driver moments and base wrench only).
 - `stage_opensim`: OpenSim's InverseKinematicsTool and InverseDynamicsTool on the bundled
@@ -99,6 +101,23 @@ def stage_gaitjax(frames: int, repeats: int, numpy_frames: int) -> dict:
         "run": steady.asdict(), "max_phi": float(np.max(sol.phi_max)), "max_iterations": int(np.max(sol.iterations)),
         "program": _program(_consistency, model, jnp.asarray(P), jnp.asarray(V), jnp.asarray(tt), given, "tree",
                             1e-12, 20),
+    }  # fmt: skip
+
+    from gaitjax.dynamics import mass_orthogonal_kinematics
+    from gaitjax.dynamics.projection import _run as _mass_orthogonal
+
+    measured = gaitjax.spline_kinematics(topo, points, t)
+
+    def mass_orthogonal():
+        return mass_orthogonal_kinematics(model, inertia, sol, measured)
+
+    events.reset()
+    _, first = timed(mass_orthogonal)
+    steady = repeat(mass_orthogonal, repeats)
+    out["mass_orthogonal"] = {
+        "first_call_s": first, "compile_s": first - steady.median, "split_s": events.snapshot(),
+        "run": steady.asdict(),
+        "program": _program(_mass_orthogonal, model, inertia, sol.t, sol.q, measured.qd, measured.qdd, "tree"),
     }  # fmt: skip
 
     def dynamics(kin=sol, m=model):
@@ -339,6 +358,7 @@ def _run_line(r: dict) -> str:
         return r.get("status", "?")
     n = r["frames"]
     return (f"consistency {_us(r['consistency']['run'], n)} µs/frame, compile {r['consistency']['compile_s']:.1f} s; "
+            f"mass-orthogonal {_us(r['mass_orthogonal']['run'], n)} µs/frame; "
             f"ID {_us(r['dynamics']['run'], n)} µs/frame, compile {r['dynamics']['compile_s']:.1f} s; "
             f"peak {r['peak_rss_mb']:.0f} MB")  # fmt: skip
 
@@ -366,20 +386,22 @@ def markdown(res: dict) -> str:
         "Times are µs per frame, median (min–max) of whole-trial calls after compilation. Compile = first "
         "call − median steady call. Peak = the process's peak RSS (each row is its own process).",
         "",
-        "| frames | XLA flags | consistency µs/frame | compile s | ID µs/frame | compile s | NumPy µs/frame† "
-        "| NumPy ÷ gaitjax | Pinocchio RNEA µs/frame | gaitjax ID ÷ RNEA | peak RSS MB |",
-        "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| frames | XLA flags | consistency µs/frame | compile s | mass-orthogonal q̇, q̈ µs/frame | compile s "
+        "| ID µs/frame | compile s | NumPy µs/frame† | NumPy ÷ gaitjax | Pinocchio RNEA µs/frame | gaitjax ID ÷ RNEA "
+        "| peak RSS MB |",
+        "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in res["runs"]:
         if r.get("status") != "ok":
-            lines.append(f"| {r['frames']} | {r['flags']} | {r['status']} |||||||||")
+            lines.append(f"| {r['frames']} | {r['flags']} | {r['status']} |||||||||||")
             continue
         n, c, d, p = r["frames"], r["consistency"], r["dynamics"], r["pinocchio"]
         npy = r.get("numpy")
         np_cell = f"{npy['per_frame']['median'] * 1e6:,.0f} (mean {npy['mean_per_frame_s'] * 1e6:,.0f})" if npy else "–"
         ratio = f"{npy['extrapolated_trial_s'] / c['run']['median']:.1f}×" if npy else "–"
         lines.append(
-            f"| {n:,} | {r['flags']} | {_us(c['run'], n)} | {c['compile_s']:.1f} | {_us(d['run'], n)} | "
+            f"| {n:,} | {r['flags']} | {_us(c['run'], n)} | {c['compile_s']:.1f} | "
+            f"{_us(r['mass_orthogonal']['run'], n)} | {r['mass_orthogonal']['compile_s']:.1f} | {_us(d['run'], n)} | "
             f"{d['compile_s']:.1f} | {np_cell} | {ratio} | {_us(p['run'], n)} | "
             f"{d['run']['median'] / p['run']['median']:.1f}× | {r['peak_rss_mb']:,.0f} |")  # fmt: skip
     ok = [r for r in res["runs"] if r.get("status") == "ok"]
@@ -414,7 +436,7 @@ def markdown(res: dict) -> str:
               "| frames | XLA flags | stage | trace s | lower s | XLA compile s | steady run s | HLO chars | GFLOP |",
               "|---:|---|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for r in ok:
-        for stage in ("consistency", "dynamics"):
+        for stage in ("consistency", "mass_orthogonal", "dynamics"):
             s = r[stage]
             lines.append(f"| {r['frames']:,} | {r['flags']} | {stage} | {s['split_s']['trace']:.2f} | "
                          f"{s['split_s']['lower']:.2f} | {s['split_s']['xla_compile']:.2f} | "

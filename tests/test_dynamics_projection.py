@@ -1,6 +1,7 @@
 """Mass-orthogonal velocities and accelerations (`mass_orthogonal_kinematics`) on the 33-body
-humanoid: against the constrained minimum built independently on a null-space basis (SciPy),
-exact motion left unchanged, and the driver moments unchanged by the acceleration projection."""
+humanoid: the tree and the dense path against the constrained minimum built independently on a
+null-space basis (SciPy), exact motion left unchanged, and the driver moments unchanged by the
+acceleration projection."""
 
 import jax.numpy as jnp
 import numpy as np
@@ -36,10 +37,11 @@ def _constrained_minimum(W, A, b, x_ref):
     return x0 + N @ z
 
 
-def test_equals_the_constrained_minimum(case):
+@pytest.mark.parametrize("method", ["tree", "dense"])
+def test_equals_the_constrained_minimum(case, method):
     tree, _, noisy, inertia = case
     model, rows = tree.model, len(tree.topology.dot_rows)
-    proj = mass_orthogonal_kinematics(model, inertia, noisy, noisy)
+    proj = mass_orthogonal_kinematics(model, inertia, noisy, noisy, method=method)
     zero = lambda t: jnp.zeros(tree.topology.n_dof)  # noqa: E731
     for i in range(T):
         q = noisy.q[i]

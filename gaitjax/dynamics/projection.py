@@ -16,9 +16,20 @@ those of ``M q̈*`` at the same ``q``, and only the rigid-body multipliers take 
 the reference that would deform the bodies (2p1v bodies add a small velocity-dependent
 difference). ``ε = 10⁻⁹ tr(M)/n`` makes ``W`` positive definite where massless bodies leave
 ``M`` singular; there it is the plain least-squares projection.
+
+Two paths, as in `gaitjax.kinematics.solve`:
+- ``dense``: the reference; the formula above with Cholesky factors of ``W`` and of
+  ``Φᴿ_q W⁻¹ Φᴿ_qᵀ``.
+- ``tree``: the constraint set is searched by its driver rates ``s``. With the drivers held
+  at their own values at ``q``, ``Φ_q = [Φᴿ_q; Φᴰ_q]`` is square, block lower triangular and
+  nonsingular, so ``x = x₀ + N s`` with ``Φ_q x₀ = [b; 0]`` and ``Φ_q N = [0; I]`` (44 + 1
+  forward substitutions for the whole body), and ``s`` solves the ``n_dof × n_dof`` system
+  ``(Nᵀ W N) s = Nᵀ W (x* − x₀)``, ``W`` applied body by body.
 """
 
 from __future__ import annotations
+
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -26,11 +37,11 @@ import jax.scipy.linalg as jsl
 import numpy as np
 
 from ..kinematics import Kinematics
-from ..kinematics.constraints import gamma, phi_q
-from ..kinematics.solve import map_frames
+from ..kinematics.constraints import driver_values, gamma, phi_q
+from ..kinematics.solve import _linear_solver, map_frames, resolve_method
 from ..model import Model
 from .inertia import BodyInertia
-from .mass import mass_matrix
+from .mass import body_mass_matrices, mass_matrix
 
 __all__ = ["mass_orthogonal_kinematics"]
 
@@ -39,8 +50,8 @@ def _zero_motion(n_dof: int):
     return lambda t: jnp.zeros(n_dof)
 
 
-def _frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
-    """One frame: the projected ``q̇`` and ``q̈``."""
+def _dense_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
+    """One frame by the dense formula: the projected ``q̇`` and ``q̈``."""
     topo = model.topology
     rows = len(topo.dot_rows)
     motion = _zero_motion(topo.n_dof)  # the rigid-body rows do not depend on the drivers
@@ -57,12 +68,41 @@ def _frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
     return qd, project(qdd_ref, gamma(model, motion, q, qd, t)[:rows])
 
 
-@jax.jit
-def _run(model, inertia, t, q, qd_ref, qdd_ref):
-    return map_frames(lambda x: _frame(model, inertia, *x), (q, qd_ref, qdd_ref, t))
+def _tree_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
+    """One frame through the driver rates (module docstring): the projected ``q̇`` and ``q̈``."""
+    topo = model.topology
+    rows, n = len(topo.dot_rows), topo.n_coordinates
+    theta = driver_values(model, q)
+    motion = lambda s: theta  # noqa: E731  (the drivers held where q has them: Φ_q square at q)
+    factor, solve = _linear_solver(model, motion, "tree")
+    _, fac = factor(q, t)
+    N = jax.vmap(lambda e: solve(fac, e), out_axes=1)(jnp.eye(n)[rows:])  # (n, n_dof): Φ_q N = [0; I]
+    mats = body_mass_matrices(model, inertia, q).values()
+    eps = 1e-9 * sum(jnp.sum(jnp.trace(Mb, axis1=1, axis2=2)) for _, _, Mb in mats) / n
+    WN = eps * N
+    for _, slots, Mb in mats:  # W N, body by body
+        idx = (3 * slots[:, :, None] + np.arange(3)).reshape(slots.shape[0], -1)  # (nb, 3S) coordinates
+        idx = np.where(slots.repeat(3, axis=1) == topo.zero, n, idx)  # the zero slot: dropped
+        Nb = jnp.concatenate([N, jnp.zeros((1, N.shape[1]))])[idx]
+        WN = WN + jnp.zeros((n + 1, N.shape[1])).at[idx].add(jnp.einsum("bij,bjk->bik", Mb, Nb))[:n]
+    gram = jsl.cho_factor(N.T @ WN)
+
+    def project(x_ref, b):
+        x0 = solve(fac, jnp.concatenate([b, jnp.zeros(n - rows)]))
+        return x0 + N @ jsl.cho_solve(gram, WN.T @ (x_ref - x0))
+
+    qd = project(qd_ref, jnp.zeros(rows))
+    return qd, project(qdd_ref, gamma(model, motion, q, qd, t)[:rows])
 
 
-def mass_orthogonal_kinematics(model: Model, inertia: BodyInertia, positions, reference) -> Kinematics:
+@partial(jax.jit, static_argnames=("method",))
+def _run(model, inertia, t, q, qd_ref, qdd_ref, method):
+    frame = partial(_tree_frame if method == "tree" else _dense_frame, model, inertia)
+    return map_frames(lambda x: frame(*x), (q, qd_ref, qdd_ref, t))
+
+
+def mass_orthogonal_kinematics(model: Model, inertia: BodyInertia, positions, reference, *,
+                               method: str = "auto") -> Kinematics:
     """Consistent velocities and accelerations at consistent positions, nearest a reference's.
 
     **Arguments:**
@@ -71,6 +111,7 @@ def mass_orthogonal_kinematics(model: Model, inertia: BodyInertia, positions, re
       (e.g. `consistent_kinematics`).
     - `reference`: anything with `qd`, `qdd` `(T, n)` at the same times (e.g. the spline
       derivatives of the measured coordinates, `spline_kinematics`).
+    - `method`: ``auto`` (``tree`` where the model is an open tree), ``tree`` or ``dense``.
 
     **Returns:** `Kinematics` with `positions`' ``q`` and the projected ``q̇``, ``q̈``
     (``Φᴿ_q q̇ = 0`` and ``Φᴿ_q q̈ = γᴿ`` to rounding).
@@ -83,5 +124,6 @@ def mass_orthogonal_kinematics(model: Model, inertia: BodyInertia, positions, re
             raise ValueError(f"{name} must have shape ({len(t)}, {topo.n_coordinates}) for this model, got {a.shape}")
     if hasattr(reference, "t") and not np.allclose(np.asarray(reference.t), t, rtol=0.0, atol=1e-9):
         raise ValueError("positions and reference are at different times; resample one to the other's")
-    qd, qdd = _run(model, inertia, jnp.asarray(t), q, qd_ref, qdd_ref)
+    inertia = BodyInertia(*(jnp.asarray(getattr(inertia, k), jnp.float64) for k in ("mass", "com", "inertia")))
+    qd, qdd = _run(model, inertia, jnp.asarray(t), q, qd_ref, qdd_ref, resolve_method(topo, method))
     return Kinematics(topo, jnp.asarray(t), q, qd, qdd)

@@ -38,7 +38,7 @@ from ..dynamics.inertia import BodyInertia
 from ..dynamics.inverse import _run as _inverse_dynamics
 from ..dynamics.loads import Loads, no_loads
 from ..dynamics.mass import body_kinds
-from ..dynamics.projection import _frame as _mass_orthogonal
+from ..dynamics.projection import _dense_frame, _tree_frame
 from ..kinematics.consistency import _require_x64, _times
 from ..kinematics.constraints import base_frame, driver_values
 from ..kinematics.measure import check_vectors, measured_coordinates, stack_points
@@ -403,7 +403,8 @@ def _trial(problem: FitProblem, model: Model, inertia, offsets, drivers, trial: 
         q, qd, qdd, err = jax.vmap(frame)(spline(trial.t), q0)
     if problem.dynamics and problem.derivatives == "mass-orthogonal":
         measured_spline = fit_spline(trial.t, q0)
-        qd, qdd = jax.vmap(partial(_mass_orthogonal, model, inertia))(
+        projection = _tree_frame if problem.method == "tree" else _dense_frame
+        qd, qdd = jax.vmap(partial(projection, model, inertia))(
             q, measured_spline(trial.t, 1), measured_spline(trial.t, 2), trial.t)
     X = q.reshape(T, -1, 3)
     model_points = X[:, :P] if offsets is None else X[:, :P] + _offset_vectors(topo, X, offsets)
