@@ -9,7 +9,7 @@ import pytest
 import scipy.linalg
 
 import gaitjax  # noqa: F401
-from gaitjax.dynamics import inverse_dynamics, mass_matrix, mass_orthogonal_kinematics
+from gaitjax.dynamics import BodyInertia, inverse_dynamics, mass_matrix, mass_orthogonal_kinematics
 from gaitjax.kinematics import Kinematics, gamma, phi_q
 from gaitjax.testing.models import humanoid, smooth_motion
 from gaitjax.testing.oracle import exact_kinematics, random_inertia
@@ -77,8 +77,14 @@ def test_driver_moments_are_those_of_the_reference(case):
     assert np.abs(np.asarray(b.lam[:, :rows] - a.lam[:, :rows])).max() > 1e-3 * scale
 
 
-def test_shapes_are_checked(case):
+def test_bad_input_is_named(case):
     tree, kin, _, inertia = case
     short = Kinematics(tree.topology, kin.t, kin.q, kin.qd[:, :-3], kin.qdd)
     with pytest.raises(ValueError, match=r"reference.qd must have shape \(4, 138\)"):
         mass_orthogonal_kinematics(tree.model, inertia, kin, short)
+    gap = Kinematics(tree.topology, kin.t, kin.q, kin.qd, kin.qdd.at[1:3, 5].set(jnp.nan))
+    with pytest.raises(ValueError, match=r"reference.qdd has NaN or infinite values at frames 1–2"):
+        mass_orthogonal_kinematics(tree.model, inertia, kin, gap)
+    massless = BodyInertia(0.0 * inertia.mass, inertia.com, 0.0 * inertia.inertia)  # no metric at all
+    with pytest.raises(ValueError, match=r"projection failed at frames 0–3 \(a singular metric"):
+        mass_orthogonal_kinematics(tree.model, massless, kin, kin)

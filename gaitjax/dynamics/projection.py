@@ -38,6 +38,7 @@ import numpy as np
 
 from ..kinematics import Kinematics
 from ..kinematics.constraints import driver_values, gamma, phi_q
+from ..kinematics.measure import frame_ranges
 from ..kinematics.solve import _linear_solver, map_frames, resolve_method
 from ..model import Model
 from .inertia import BodyInertia
@@ -122,8 +123,16 @@ def mass_orthogonal_kinematics(model: Model, inertia: BodyInertia, positions, re
     for name, a in (("positions.q", q), ("reference.qd", qd_ref), ("reference.qdd", qdd_ref)):
         if a.shape != (len(t), topo.n_coordinates):
             raise ValueError(f"{name} must have shape ({len(t)}, {topo.n_coordinates}) for this model, got {a.shape}")
+        bad = np.nonzero(~np.isfinite(np.asarray(a)).all(axis=1))[0]
+        if bad.size:
+            raise ValueError(f"{name} has NaN or infinite values at frames {frame_ranges(bad)}; fill or trim them")
     if hasattr(reference, "t") and not np.allclose(np.asarray(reference.t), t, rtol=0.0, atol=1e-9):
         raise ValueError("positions and reference are at different times; resample one to the other's")
     inertia = BodyInertia(*(jnp.asarray(getattr(inertia, k), jnp.float64) for k in ("mass", "com", "inertia")))
     qd, qdd = _run(model, inertia, jnp.asarray(t), q, qd_ref, qdd_ref, resolve_method(topo, method))
+    bad = np.nonzero(~(np.isfinite(np.asarray(qd)).all(axis=1) & np.isfinite(np.asarray(qdd)).all(axis=1)))[0]
+    if bad.size:
+        raise ValueError(f"the mass-orthogonal projection failed at frames {frame_ranges(bad)} (a singular metric "
+                         "on the constraint set: bodies without mass on a free degree of freedom, or a singular "
+                         "driver at those poses); give those bodies mass, or use the drivers' derivatives")
     return Kinematics(topo, jnp.asarray(t), q, qd, qdd)
