@@ -14,6 +14,8 @@ paths = write_outputs(result, "out/")
   projection; Newton–Raphson iterations.
 - `kinematics.csv`: consistent point coordinates (m) and driver values (rad; the whole-body
   model's anatomical angles in degrees).
+- `moments.sto`, `kinematics.sto`: the same two tables as OpenSim storage files (`inDegrees`
+  set as the angles are), for OpenSim's plotter and tools.
 - `summary.json`: subject, cut-offs, constraint violation, convergence, checks, timings.
 - with a fit (`gaitjax analyze --fit`): `fit.json`, `fit.png`.
 - `moments.png` (per side: hip, knee, ankle and support moments of the four variants, the
@@ -29,7 +31,7 @@ import os
 import jax
 import numpy as np
 
-from .io import write_csv, write_json_summary
+from .io import write_csv, write_json_summary, write_sto
 from .io.trial import Table
 from .kinematics import driver_values
 from .pipeline import VARIANTS, Result
@@ -88,7 +90,9 @@ def write_outputs(result: Result, out, *, truth: dict[str, np.ndarray] | None = 
         paths.append(os.path.join(out, name))
         return paths[-1]
 
-    write_csv(path("moments.csv"), _moments_table(result, "consistent"))
+    moments = _moments_table(result, "consistent")
+    write_csv(path("moments.csv"), moments)
+    write_sto(path("moments.sto"), moments, name="gaitjax net joint moments (consistent)")
     write_csv(path("moments_nonconsistent.csv"), _moments_table(result, "nonconsistent"))
     write_csv(path("moments_consistent_positions.csv"), _moments_table(result, "mixed"))
     write_csv(path("moments_drivers.csv"), _moments_table(result, "drivers"))
@@ -109,7 +113,10 @@ def write_outputs(result: Result, out, *, truth: dict[str, np.ndarray] | None = 
                 cols[f"residual_{what}_{ax}_{v}"] = (np.asarray(arr)[:, i], unit)
         cols[f"dynamics_residual_{v}"] = (d.residual, None)
     write_csv(path("residuals.csv"), _table(cols))
-    write_csv(path("kinematics.csv"), _kinematics_table(result))
+    kinematics = _kinematics_table(result)
+    write_csv(path("kinematics.csv"), kinematics)
+    write_sto(path("kinematics.sto"), kinematics, name="gaitjax consistent kinematics",
+              in_degrees=result.angles is not None)  # fmt: skip
     write_json_summary(path("summary.json"), result.summary())
     _plot_moments(result, path("moments.png"), truth)
     _plot_residuals(result, path("residuals.png"))

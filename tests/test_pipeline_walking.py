@@ -14,13 +14,14 @@ import numpy as np
 import pytest
 
 from gaitjax.cli import main
+from gaitjax.io import read_sto
 from gaitjax.models import whole_body_topology
 
 pytestmark = pytest.mark.slow
 
 FILES = ["moments.csv", "moments_nonconsistent.csv", "moments_consistent_positions.csv", "moments_drivers.csv",
-         "reactions.csv", "residuals.csv", "kinematics.csv", "summary.json", "moments.png", "residuals.png",
-         "constraints.png"]  # fmt: skip
+         "reactions.csv", "residuals.csv", "kinematics.csv", "moments.sto", "kinematics.sto", "summary.json",
+         "moments.png", "residuals.png", "constraints.png"]  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -62,6 +63,11 @@ def test_every_file_is_written(walking):
     assert values.shape == (151, 1 + 44 + 2) and np.isfinite(values).all()
     for name in ("moments_nonconsistent.csv", "moments_consistent_positions.csv", "moments_drivers.csv"):
         assert _header(out / name)[0] == head
+    for stem in ("moments", "kinematics"):  # the OpenSim storage copies hold the CSVs' numbers
+        sto, (names, csv_values) = read_sto(out / f"{stem}.sto"), _header(out / f"{stem}.csv")
+        assert list(sto.names) == names
+        np.testing.assert_allclose(sto.values, csv_values, rtol=1e-10, atol=1e-12)
+    assert ("inDegrees", "yes") in read_sto(out / "kinematics.sto").header
 
 
 def test_constraints_and_convergence(walking):
