@@ -1,5 +1,7 @@
 """Shared fixtures: models with exact kinematics and noisy trials made from them."""
 
+import gc
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -7,6 +9,16 @@ import pytest
 
 import gaitjax  # noqa: F401  (enables float64)
 from gaitjax.testing.models import double_pendulum, humanoid, smooth_motion
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs():
+    """Drop JAX's compiled programs after each test module. Every XLA CPU executable holds
+    memory mappings of its own; the whole suite compiles enough of them to reach Linux's
+    ``vm.max_map_count`` (65,530), where XLA's next compile aborts the process."""
+    yield
+    jax.clear_caches()
+    gc.collect()
 
 
 @pytest.fixture(scope="session")
