@@ -42,20 +42,17 @@ from ..kinematics.measure import frame_ranges
 from ..kinematics.solve import _linear_solver, map_frames, resolve_method
 from ..model import Model
 from .inertia import BodyInertia
+from .inverse import _zero_theta_motion
 from .mass import body_mass_matrices, mass_matrix
 
 __all__ = ["mass_orthogonal_kinematics"]
-
-
-def _zero_motion(n_dof: int):
-    return lambda t: jnp.zeros(n_dof)
 
 
 def _dense_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
     """One frame by the dense formula: the projected ``q̇`` and ``q̈``."""
     topo = model.topology
     rows = len(topo.dot_rows)
-    motion = _zero_motion(topo.n_dof)  # the rigid-body rows do not depend on the drivers
+    motion = _zero_theta_motion(topo)  # the rigid-body rows do not depend on the drivers
     A = phi_q(model, motion, q, t)[:rows]
     M = mass_matrix(model, inertia, q)
     W = M + 1e-9 * jnp.trace(M) / M.shape[0] * jnp.eye(M.shape[0])
