@@ -91,7 +91,7 @@ def _model(args: argparse.Namespace) -> int:
             ok &= paper[key] == value
         print(f"  {key:17s}{value:5d}{mark}")
     if args.name == "whole-body":
-        print("  points: 25, not the 23 of METHOD.md §9, which cannot meet Table I (see gaitjax.models.whole_body)")
+        print("  points: 25, not the paper's 23, which cannot meet Table I (see docs/method.md §9)")
         print(f"  mass {float(np.sum(wb.inertia.mass)):.3f} kg over {len(wb.segments)} segments (de Leva 1996)")
     check_model(gaitjax.model_from_coordinates(topo, jnp.asarray(X0)), X0)
     print("  standing pose: full-rank Φ_q, every driver independent: ok")

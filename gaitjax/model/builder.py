@@ -364,7 +364,7 @@ def _breadth_first(base: int, joints) -> list[int]:
 
 
 def _rigid_rows(bodies, joints, order, zero):
-    """Rigid-body rows of every body (METHOD.md §2), plus one perpendicularity row per universal
+    """Rigid-body rows of every body (docs/method.md §2), plus one perpendicularity row per universal
     joint. Bodies are visited base first; a row whose slots all belong to a body visited before
     is implied by that body's rigidity and left out (a shared unit vector's norm, the axis of a
     type II revolute joint), so that an open tree has exactly as many rows as coordinates."""

@@ -1,6 +1,6 @@
 """The static part of a model: which points, vectors, bodies, joints and drivers exist.
 
-Natural coordinates (METHOD.md §1): ``q`` stacks the global coordinates of basic points ``r``
+Natural coordinates (docs/method.md §1): ``q`` stacks the global coordinates of basic points ``r``
 and unit vectors ``u``. Internally ``q`` is kept as an array ``X`` of shape ``(P + V, 3)`` whose
 rows are the *slots*: points ``0 … P−1``, then vectors ``P … P+V−1``; ``q = X.ravel()``.
 A further all-zero slot ``ZERO = P + V`` lets a unit vector ``u`` be written as the difference
@@ -94,7 +94,7 @@ class VectorRecipe:
 
 @dataclass(frozen=True)
 class DotRow:
-    """A constant scalar-product constraint ``v·w − |v||w| cos θ = 0`` (METHOD.md §2).
+    """A constant scalar-product constraint ``v·w − |v||w| cos θ = 0`` (docs/method.md §2).
 
     ``slots = (v₀, v₁, w₀, w₁)``; ``length_v``/``length_w`` index `Model.lengths` (−1: a unit
     vector); ``angle`` indexes `Model.angles` (−1: the same vector, cos θ = 1; −2: a right

@@ -66,14 +66,14 @@ Choices where the paper's Figures 1 and 3b are lost:
   which two bodies of a segment share a pair of points (type II) can place at most two bodies
   on each pair of points, and a body whose parent shares only one point brings in at least one
   new point. Table I's trunk (13 bodies, of which the head is one) then needs at least 7 trunk
-  points besides the pelvis's, i.e. 24 in all; the 23 of METHOD.md §9 cannot meet Table I.
+  points besides the pelvis's, i.e. 24 in all; the paper's 23 cannot meet Table I (docs/method.md §9).
   We use 25: the two extra points `clavicle_r`, `clavicle_l` (the acromioclavicular joints,
   ≈ the acromion markers) give each shoulder girdle an anatomical chain — sternoclavicular
   elevation, clavicle axial rotation, acromioclavicular rotation — instead of a body without
   meaning. The girdle starts at `neck_base` (C7), standing in for the sternoclavicular joint.
 - Universal joints: both hips, both shoulders, the lumbar spine (at `lumbosacral`) and the
   neck (at `neck_base`); every limb is universal root + axial (II) + revolute + axial (II) +
-  revolute, as METHOD.md §9 suggests. The fourth spinal DOF is a lateral bending at
+  revolute (docs/method.md §9). The fourth spinal DOF is a lateral bending at
   `thoracolumbar` (its axis is the thorax's antero-posterior vector, which also carries the
   sternoclavicular joints: one body holds one vector).
 - Landmarks: `thoracolumbar` sits at de Leva's upper/middle-trunk boundary (xiphion level) and
