@@ -31,7 +31,7 @@ autodiff, ``Φ_q`` by `jacfwd`, least squares, and the expanded system of
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from typing import Mapping, NamedTuple
 
@@ -40,15 +40,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..kinematics.constraints import local_jacobian, phi_q
-from ..kinematics.solve import block_inverses, map_frames
+from ..kinematics.solve import block_inverses
 from ..model import Model, Topology
+from ..programs import FrameProgram
 from .expanded import expansion, phi_expanded
 from .inertia import BodyInertia
 from .loads import LoadError, Loads, load_wrench_y, no_loads
 from .mass import BASIS, body_kinds, body_mass, generalized_points, kinetic
 from .tree import layout
 
-__all__ = ["Column", "InverseDynamics", "inverse_dynamics", "support_moment", "InertiaError"]
+__all__ = ["Column", "InverseDynamics", "InertiaError", "dynamics_frame", "inverse_dynamics", "support_moment",
+           "trial_dynamics"]
 
 
 
@@ -257,14 +259,32 @@ def _dense_frame(model: Model, inertia, loads, gravity, q, qd, qdd, f, p, n):
     return lam, residual, force[:-1], moment[:-1], force[-1], moment[-1]
 
 
-@partial(jax.jit, static_argnames=("method",))
-def _run(model, inertia, loads, gravity, t, q, qd, qdd, method):
+def dynamics_frame(model: Model, inertia: BodyInertia, loads: Loads, gravity, q, qd, qdd, *, method: str):
+    """One frame: ``(λ, residual, reaction forces, reaction moments, base force, base moment)``;
+    `loads` holds that frame's `(L, 3)` arrays."""
     frame = _tree_frame if method == "tree" else _dense_frame
-    fn = partial(frame, model, inertia, loads, gravity)
-    frames = (q, qd, qdd, loads.force, loads.point, loads.moment)
-    lam, res, rf, rm, bf, bmom = map_frames(lambda x: fn(*x), frames)
-    n_dot = len(model.topology.dot_rows)
-    return InverseDynamics(model.topology, method, t, lam, res, -lam[:, n_dot:], rf, rm, bf, bmom)
+    return frame(model, inertia, loads, gravity, q, qd, qdd, loads.force, loads.point, loads.moment)
+
+
+def _result(topology: Topology, method: str, t, lam, res, rf, rm, bf, bmom) -> InverseDynamics:
+    return InverseDynamics(topology, method, t, lam, res, -lam[:, len(topology.dot_rows) :], rf, rm, bf, bmom)
+
+
+def trial_dynamics(model: Model, inertia: BodyInertia, loads: Loads, gravity, t, q, qd, qdd, method: str):
+    """`inverse_dynamics` of a whole trial as one traceable function (for objectives that
+    differentiate through it: `gaitjax.fitting`); the arrays are JAX arrays `(T, …)`."""
+    frame = partial(dynamics_frame, model, inertia, gravity=gravity, method=method)
+    out = jax.vmap(lambda L, a, b, c: frame(L, q=a, qd=b, qdd=c))(loads, q, qd, qdd)
+    return _result(model.topology, method, t, *out)
+
+
+def _program_frame(consts, frame, method):
+    model, inertia, gravity = consts
+    q, qd, qdd, loads = frame
+    return dynamics_frame(model, inertia, loads, gravity, q, qd, qdd, method=method)
+
+
+_PROGRAM = FrameProgram("inverse_dynamics", _program_frame)
 
 
 def _check(model: Model, inertia: BodyInertia, kinematics, loads: Loads | None):
@@ -340,5 +360,6 @@ def inverse_dynamics(
     if g.shape != (3,):
         raise ValueError(f"gravity must be a 3-vector, got shape {g.shape}")
     inertia = BodyInertia(*(jnp.asarray(getattr(inertia, k), jnp.float64) for k in ("mass", "com", "inertia")))
-    return _run(model, inertia, loads, g, jnp.asarray(kinematics.t), jnp.asarray(kinematics.q),
-                jnp.asarray(kinematics.qd), jnp.asarray(kinematics.qdd), method)
+    frames = (kinematics.q, kinematics.qd, kinematics.qdd, replace(loads, names=()))
+    out = _PROGRAM((model, inertia, g), frames, method=method)
+    return _result(model.topology, method, np.asarray(kinematics.t), *out)

@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..dynamics.inertia import BodyInertia
-from ..dynamics.inverse import _run as _inverse_dynamics
+from ..dynamics.inverse import trial_dynamics
 from ..dynamics.loads import Loads, no_loads
 from ..dynamics.mass import body_kinds
 from ..dynamics.projection import _dense_frame, _tree_frame
@@ -411,7 +411,7 @@ def _trial(problem: FitProblem, model: Model, inertia, offsets, drivers, trial: 
     out = dict(q=q, phi_max=err, point_error=model_points - trial.points)
     if problem.dynamics:
         loads = no_loads(T) if trial.loads is None else trial.loads
-        result = _inverse_dynamics(model, inertia, loads, problem.gravity, trial.t, q, qd, qdd, problem.method)
+        result = trial_dynamics(model, inertia, loads, problem.gravity, trial.t, q, qd, qdd, problem.method)
         out |= dict(qd=qd, qdd=qdd, base_force=result.base_force, base_moment=result.base_moment)
     return out
 

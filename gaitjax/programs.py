@@ -1,0 +1,280 @@
+"""Compiled per-frame programs that depend on a model's structure only, built once and kept.
+
+Every per-frame stage of gaitjax (driver values, the projection with its velocity and
+acceleration solves, the mass-orthogonal projection, inverse dynamics) runs as a
+`FrameProgram`: one XLA executable per stage, model structure, static options and chunk of
+`CHUNK` frames, called chunk by chunk over a trial of any length (the last chunk padded by
+repeating its last frame). A subject's constants (lengths, angles, masses, …) are arguments of
+the program, never constants inside it, so another subject, another trial length, other marker
+data or loads, and the four kinematic variants all run through the same executable.
+
+Executables are also kept on disk, in `cache_dir()`: a later process loads them and neither
+traces, lowers nor compiles. An entry's name is a SHA-256 digest of everything the executable
+depends on — the stage, the static structure (a digest of the `Topology` and the other static
+pytree data, not Python's `hash`), argument shapes and dtypes, the chunk, the static options,
+gaitjax's own source files, the JAX and jaxlib versions, the platform, the host CPU and
+``XLA_FLAGS`` — so an entry written by another version of gaitjax or JAX, or on another
+machine, is never found, rather than used wrongly. Each entry carries a checksum of its
+payload; a corrupt or unreadable entry is reported by a warning and rebuilt, and an unwritable
+directory only costs the next process its compile.
+
+Environment: ``GAITJAX_CACHE_DIR`` moves the cache (default ``$XDG_CACHE_HOME/gaitjax``, else
+``~/.cache/gaitjax``); ``GAITJAX_CACHE=off`` keeps programs in memory only.
+
+```python
+values = FrameProgram("driver_values", per_frame_fn)(consts, frames)   # tuple of (T, …) arrays
+stats()   # {'compiled': …, 'loaded': …, 'reused': …} for this process
+```
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import hashlib
+import json
+import os
+import platform
+import warnings
+from functools import lru_cache
+from pathlib import Path
+from typing import Callable
+
+import jax
+import numpy as np
+from jax.experimental import serialize_executable
+
+__all__ = ["CHUNK", "FrameProgram", "cache_dir", "clear_memory", "stats", "structure_digest"]
+
+#: Frames per call of a compiled program: large enough that per-call overhead vanishes, small
+#: enough that short trials waste little work on padding and one chunk's Jacobians stay small.
+CHUNK = 128
+
+_FORMAT = b"gaitjax-program 1\n"
+_counts = {"compiled": 0, "loaded": 0, "reused": 0}
+_warned: set[str] = set()
+
+
+def cache_dir() -> Path | None:
+    """The on-disk program cache (``None`` when ``GAITJAX_CACHE=off``)."""
+    if os.environ.get("GAITJAX_CACHE", "").lower() in ("off", "0", "false", "no"):
+        return None
+    if os.environ.get("GAITJAX_CACHE_DIR"):
+        return Path(os.environ["GAITJAX_CACHE_DIR"]).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "gaitjax"
+
+
+def stats() -> dict[str, int]:
+    """Programs of this process: ``compiled`` here, ``loaded`` from the cache, ``reused`` calls."""
+    return dict(_counts)
+
+
+def clear_memory() -> None:
+    """Forget this process's executables (the on-disk cache stays)."""
+    for program in FrameProgram.instances:
+        program.executables.clear()
+
+
+def _warn_once(message: str) -> None:
+    if message not in _warned:
+        _warned.add(message)
+        warnings.warn(message, RuntimeWarning, stacklevel=3)
+
+
+# ---------------------------------------------------------------------- stable digests
+def _stable(x) -> object:
+    """A JSON-able description of static data that is equal exactly when the data is."""
+    if x is None or isinstance(x, (bool, int, float, str)):
+        return [type(x).__name__, x]
+    if isinstance(x, (tuple, list)):
+        return [type(x).__name__, [_stable(v) for v in x]]
+    if isinstance(x, dict):
+        return ["dict", [[_stable(k), _stable(v)] for k, v in sorted(x.items(), key=lambda kv: repr(kv[0]))]]
+    if isinstance(x, np.ndarray):
+        return ["ndarray", x.dtype.str, list(x.shape), hashlib.sha256(np.ascontiguousarray(x).tobytes()).hexdigest()]
+    if isinstance(x, (np.integer, np.floating, np.bool_)):
+        return _stable(x.item())
+    if isinstance(x, enum.Enum):
+        return ["enum", _qualname(type(x)), x.name]
+    if isinstance(x, type):
+        return ["type", _qualname(x)]
+    if dataclasses.is_dataclass(x):
+        return ["dataclass", _qualname(type(x)), [[f.name, _stable(getattr(x, f.name))] for f in dataclasses.fields(x)]]
+    if callable(x) and hasattr(x, "__qualname__"):
+        return ["callable", _qualname(x)]
+    raise TypeError(f"no stable digest for static data of type {type(x).__name__}; make it a dataclass, tuple or array")
+
+
+def _qualname(x) -> str:
+    return f"{x.__module__}.{x.__qualname__}"
+
+
+def _treedef(treedef) -> object:
+    data = treedef.node_data()
+    if data is None:
+        return "*"
+    kind, aux = data
+    return [_qualname(kind), _stable(aux), [_treedef(c) for c in treedef.children()]]
+
+
+def structure_digest(tree) -> str:
+    """SHA-256 of a pytree's static structure (node types and their static data, e.g. a
+    `Topology`), the same in every process."""
+    text = json.dumps(_treedef(jax.tree_util.tree_structure(tree)), separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+_ENVIRONMENT: str | None = None
+
+
+def _environment() -> str:
+    """Digest of what else an executable depends on: gaitjax's source, JAX, the machine."""
+    global _ENVIRONMENT
+    if _ENVIRONMENT is None:
+        h = hashlib.sha256()
+        root = Path(__file__).parent
+        for path in sorted(root.rglob("*.py")):
+            h.update(str(path.relative_to(root)).encode())
+            h.update(path.read_bytes())
+        cpu = platform.machine()
+        try:
+            info = Path("/proc/cpuinfo").read_text().splitlines()
+            cpu += "|".join(sorted({ln for ln in info if ln.startswith(("model name", "flags"))}))
+        except OSError:
+            cpu += platform.processor()
+        for part in (jax.__version__, jax.lib.__version__, jax.default_backend(), cpu, os.environ.get("XLA_FLAGS", ""),
+                     str(jax.config.jax_enable_x64)):  # fmt: skip
+            h.update(b"\0" + part.encode())
+        _ENVIRONMENT = h.hexdigest()
+    return _ENVIRONMENT
+
+
+# ---------------------------------------------------------------------- programs
+def _canonical(x) -> np.ndarray:
+    """A leaf as a NumPy array of a fixed dtype, so that Python scalars, weak types and
+    float32 inputs never make a second program."""
+    a = np.asarray(x)
+    if a.dtype == bool:
+        return a
+    if np.issubdtype(a.dtype, np.integer):
+        return a.astype(np.int32)
+    return a.astype(np.float64)
+
+
+class FrameProgram:
+    """A per-frame function compiled for chunks of frames.
+
+    **Arguments:** `name` (the stage, also the cache entry's prefix); `fn(consts, frame,
+    **options)`: one frame's outputs, a tuple of arrays, from `consts` (a pytree shared by all
+    frames: model, inertia, …) and `frame` (a pytree of one frame's arrays); `chunk`: frames
+    per call.
+
+    Calling it with `consts`, `frames` (the same pytree with a leading frame axis of any
+    length ``T ≥ 1``) and hashable `options` returns the tuple of outputs with ``T`` leading.
+    """
+
+    instances: list[FrameProgram] = []
+
+    def __init__(self, name: str, fn: Callable, chunk: int = CHUNK):
+        self.name, self.fn, self.chunk = name, fn, chunk
+        self.executables: dict = {}
+        FrameProgram.instances.append(self)
+
+    def __call__(self, consts, frames, **options) -> tuple[np.ndarray, ...]:
+        c_leaves, c_tree = jax.tree_util.tree_flatten(consts)
+        f_leaves, f_tree = jax.tree_util.tree_flatten(frames)
+        c_leaves = [_canonical(x) for x in c_leaves]
+        f_leaves = [_canonical(x) for x in f_leaves]
+        T = f_leaves[0].shape[0]
+        if T < 1 or any(x.shape[:1] != (T,) for x in f_leaves):
+            raise ValueError(f"{self.name}: every per-frame array needs the same number of frames (≥ 1)")
+        signature = (tuple((x.shape, x.dtype.str) for x in c_leaves),
+                     tuple((x.shape[1:], x.dtype.str) for x in f_leaves))  # fmt: skip
+        key = (c_tree, f_tree, signature, tuple(sorted(options.items())))
+        run = self.executables.get(key)
+        if run is None:
+            run = self.executables[key] = self._build(c_tree, f_tree, signature, options)
+        else:
+            _counts["reused"] += 1
+        consts_dev = jax.device_put(c_leaves)
+        pad = -T % self.chunk
+        if pad:
+            f_leaves = [np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]) for x in f_leaves]
+        outs = [run(*consts_dev, *(x[s : s + self.chunk] for x in f_leaves)) for s in range(0, T + pad, self.chunk)]
+        return tuple(np.concatenate([np.asarray(o[k]) for o in outs])[:T] for k in range(len(outs[0])))
+
+    def _build(self, c_tree, f_tree, signature, options):
+        n_consts = c_tree.num_leaves
+
+        def chunk_fn(*leaves):
+            consts = jax.tree_util.tree_unflatten(c_tree, leaves[:n_consts])
+            frames = jax.tree_util.tree_unflatten(f_tree, leaves[n_consts:])
+            return tuple(jax.vmap(lambda f: self.fn(consts, f, **options))(frames))
+
+        args = [jax.ShapeDtypeStruct(s, d) for s, d in signature[0]]
+        args += [jax.ShapeDtypeStruct((self.chunk, *s), d) for s, d in signature[1]]
+        description = json.dumps([self.name, _qualname(self.fn), self.chunk, _treedef(c_tree), _treedef(f_tree),
+                                  [[list(s), d] for group in signature for s, d in group],
+                                  _stable(tuple(sorted(options.items()))), _environment()])  # fmt: skip
+        digest = hashlib.sha256(description.encode()).hexdigest()
+        root = cache_dir()
+        path = None if root is None else root / "programs" / f"{self.name}-{digest[:32]}.bin"
+        if path is not None and path.exists():
+            loaded = _load(path, len(args))
+            if loaded is not None:
+                _counts["loaded"] += 1
+                return loaded
+        compiled = jax.jit(chunk_fn).lower(*args).compile()
+        _counts["compiled"] += 1
+        if path is not None:
+            _store(path, compiled, len(args))
+        return compiled
+
+    def __repr__(self) -> str:
+        return f"FrameProgram({self.name!r}, chunk={self.chunk}, {len(self.executables)} executables)"
+
+
+def _tree_of(n: int, args: bool):
+    leaves = (0,) * n
+    return jax.tree_util.tree_structure((leaves, {}) if args else leaves)
+
+
+@lru_cache(maxsize=1)
+def _register_custom_calls() -> None:
+    """Lower one LAPACK-backed operation: JAX registers its CPU LAPACK kernels when it first
+    lowers one, and a loaded executable calling them before that crashes the process."""
+    jax.jit(jax.numpy.linalg.solve).lower(np.eye(2), np.ones(2))
+
+
+def _load(path: Path, n_in: int):
+    """The executable stored at `path`, or ``None`` (with a warning) if it cannot be used."""
+    _register_custom_calls()
+    try:
+        blob = path.read_bytes()
+        if not blob.startswith(_FORMAT):
+            raise ValueError("not a gaitjax program")
+        meta_line, _, payload = blob[len(_FORMAT) :].partition(b"\n")
+        meta = json.loads(meta_line)
+        if hashlib.sha256(payload).hexdigest() != meta["sha256"] or meta["n_in"] != n_in:
+            raise ValueError("checksum or signature mismatch")
+        return serialize_executable.deserialize_and_load(payload, _tree_of(n_in, True), _tree_of(meta["n_out"], False))
+    except Exception as e:  # noqa: BLE001  (any failure to load means: rebuild)
+        _warn_once(f"gaitjax: ignoring the unreadable program cache entry {path} ({type(e).__name__}: {e}); "
+                   "compiling it again")  # fmt: skip
+        return None
+
+
+def _store(path: Path, compiled, n_in: int) -> None:
+    try:
+        payload, _, out_tree = serialize_executable.serialize(compiled)
+        meta = {"sha256": hashlib.sha256(payload).hexdigest(), "n_in": n_in, "n_out": out_tree.num_leaves,
+                "jax": jax.__version__}  # fmt: skip
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".tmp{os.getpid()}")
+        tmp.write_bytes(_FORMAT + json.dumps(meta).encode() + b"\n" + payload)
+        os.replace(tmp, path)
+    except Exception as e:  # noqa: BLE001  (the cache is an optimization: never fail the run for it)
+        _warn_once(f"gaitjax: cannot write the program cache in {path.parent} ({type(e).__name__}: {e}); "
+                   "programs are compiled again in every process. Set GAITJAX_CACHE_DIR to a writable "
+                   "directory, or GAITJAX_CACHE=off")  # fmt: skip
