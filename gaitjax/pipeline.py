@@ -64,7 +64,7 @@ from .kinematics import (
     KinematicsSolution,
     calibrate,
     consistent_kinematics,
-    driver_values,
+    driver_histories,
     spline_kinematics,
 )
 from .io import GroundReactions, MarkerTrial, assign_plates, resample_reactions
@@ -79,7 +79,7 @@ from .signal import GapError, fill_gaps
 from .signal import butterworth_lowpass, residual_analysis, resample
 from .signal.residual import SEARCH_RANGES
 from .signal import same_cutoff as _same_cutoff
-from .signal.spline import fit_spline
+from .signal.spline import interpolate
 
 __all__ = ["Result", "SubjectFit", "VARIANTS", "analyze_sagittal", "analyze_trial", "facing_axis", "fit_subject",
            "subject_problem"]  # fmt: skip
@@ -261,8 +261,8 @@ def _timed(timings: dict, stage: str, progress, fn, *args, **kwargs):
 
 def _spline_derivatives(kin: Kinematics) -> Kinematics:
     """Consistent positions, velocities and accelerations from cubic splines through them."""
-    s = fit_spline(kin.t, kin.q)
-    return Kinematics(kin.topology, kin.t, kin.q, s(kin.t, 1), s(kin.t, 2))
+    _, qd, qdd = interpolate(kin.t, kin.q)
+    return Kinematics(kin.topology, kin.t, kin.q, qd, qdd)
 
 
 def _kinematics_and_dynamics(topology, points, t, inertia_of, loads_of, timings, progress):
@@ -526,7 +526,7 @@ def analyze_trial(
         topology, data, t, lambda _: inertia, lambda _: loads, timings, progress)
     angles = None
     if model == "whole-body":
-        angles = wb.anatomical(np.asarray(jax.vmap(lambda q: driver_values(calibrated, q))(kin.q)))
+        angles = wb.anatomical(driver_histories(calibrated, kin.q))
     joints = {s: (_whole_body_joints(s) if model == "whole-body" else _sagittal_joints(s)) for s in sides}
     subject = {
         "model": model, "markers": lab.source, "static": static.source if static is not None else None,

@@ -33,7 +33,7 @@ import numpy as np
 
 from .io import write_csv, write_json_summary, write_sto
 from .io.trial import Table
-from .kinematics import driver_values
+from .kinematics import driver_histories
 from .pipeline import VARIANTS, Result
 
 __all__ = ["write_outputs"]
@@ -69,7 +69,7 @@ def _kinematics_table(result: Result) -> Table:
         values, angle_unit = np.asarray(result.angles), "deg"
         values = np.where([d.kind == "position" for d in k.topology.drivers], values, np.degrees(values))
     else:
-        values, angle_unit = np.asarray(jax.vmap(lambda q: driver_values(result.model, q))(k.q)), "rad"
+        values, angle_unit = driver_histories(result.model, k.q), "rad"
     for i, d in enumerate(k.topology.drivers):
         cols[d.name] = (values[:, i], "m" if d.kind == "position" else angle_unit)
     return _table(cols)

@@ -40,6 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..kinematics.constraints import local_jacobian, phi_q
+from ..kinematics.measure import require_x64
 from ..kinematics.solve import block_inverses
 from ..model import Model, Topology
 from ..programs import FrameProgram
@@ -289,8 +290,7 @@ _PROGRAM = FrameProgram("inverse_dynamics", _program_frame)
 
 def _check(model: Model, inertia: BodyInertia, kinematics, loads: Loads | None):
     topo = model.topology
-    if not jax.config.jax_enable_x64:
-        raise RuntimeError("gaitjax needs float64: re-enable it with jax.config.update('jax_enable_x64', True)")
+    require_x64()
     B = len(topo.bodies)
     for name, shape in (("mass", (B,)), ("com", (B, 3)), ("inertia", (B, 3, 3))):
         a = np.asarray(getattr(inertia, name))

@@ -29,7 +29,6 @@ Two paths, as in `gaitjax.kinematics.solve`:
 
 from __future__ import annotations
 
-from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -39,13 +38,14 @@ import numpy as np
 from ..kinematics import Kinematics
 from ..kinematics.constraints import driver_values, gamma, phi_q
 from ..kinematics.measure import frame_ranges
-from ..kinematics.solve import _linear_solver, map_frames, resolve_method
+from ..kinematics.solve import _linear_solver, resolve_method
 from ..model import Model
+from ..programs import FrameProgram
 from .inertia import BodyInertia
 from .inverse import _zero_theta_motion
 from .mass import body_mass_matrices, mass_matrix
 
-__all__ = ["mass_orthogonal_kinematics"]
+__all__ = ["mass_orthogonal_kinematics", "projection_frame"]
 
 
 def _dense_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
@@ -93,10 +93,14 @@ def _tree_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
     return qd, project(qdd_ref, gamma(model, motion, q, qd, t)[:rows])
 
 
-@partial(jax.jit, static_argnames=("method",))
-def _run(model, inertia, t, q, qd_ref, qdd_ref, method):
-    frame = partial(_tree_frame if method == "tree" else _dense_frame, model, inertia)
-    return map_frames(lambda x: frame(*x), (q, qd_ref, qdd_ref, t))
+def projection_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t, *, method: str):
+    """One frame: the projected ``(q̇, q̈)`` by the ``tree`` or the ``dense`` path."""
+    frame = _tree_frame if method == "tree" else _dense_frame
+    return frame(model, inertia, q, qd_ref, qdd_ref, t)
+
+
+_PROGRAM = FrameProgram("mass_orthogonal_kinematics",
+                        lambda consts, f, method: projection_frame(*consts, *f, method=method))  # fmt: skip
 
 
 def mass_orthogonal_kinematics(model: Model, inertia: BodyInertia, positions, reference, *,
@@ -115,8 +119,8 @@ def mass_orthogonal_kinematics(model: Model, inertia: BodyInertia, positions, re
     (``Φᴿ_q q̇ = 0`` and ``Φᴿ_q q̈ = γᴿ`` to rounding).
     """
     topo = model.topology
-    t, q = np.asarray(positions.t), jnp.asarray(positions.q)
-    qd_ref, qdd_ref = jnp.asarray(reference.qd), jnp.asarray(reference.qdd)
+    t, q = np.asarray(positions.t), np.asarray(positions.q)
+    qd_ref, qdd_ref = np.asarray(reference.qd), np.asarray(reference.qdd)
     for name, a in (("positions.q", q), ("reference.qd", qd_ref), ("reference.qdd", qdd_ref)):
         if a.shape != (len(t), topo.n_coordinates):
             raise ValueError(f"{name} must have shape ({len(t)}, {topo.n_coordinates}) for this model, got {a.shape}")
@@ -126,10 +130,10 @@ def mass_orthogonal_kinematics(model: Model, inertia: BodyInertia, positions, re
     if hasattr(reference, "t") and not np.allclose(np.asarray(reference.t), t, rtol=0.0, atol=1e-9):
         raise ValueError("positions and reference are at different times; resample one to the other's")
     inertia = BodyInertia(*(jnp.asarray(getattr(inertia, k), jnp.float64) for k in ("mass", "com", "inertia")))
-    qd, qdd = _run(model, inertia, jnp.asarray(t), q, qd_ref, qdd_ref, resolve_method(topo, method))
+    qd, qdd = _PROGRAM((model, inertia), (q, qd_ref, qdd_ref, t), method=resolve_method(topo, method))
     bad = np.nonzero(~(np.isfinite(np.asarray(qd)).all(axis=1) & np.isfinite(np.asarray(qdd)).all(axis=1)))[0]
     if bad.size:
         raise ValueError(f"the mass-orthogonal projection failed at frames {frame_ranges(bad)} (a singular metric "
                          "on the constraint set: bodies without mass on a free degree of freedom, or a singular "
                          "driver at those poses); give those bodies mass, or use the drivers' derivatives")
-    return Kinematics(topo, jnp.asarray(t), q, qd, qdd)
+    return Kinematics(topo, t, q, qd, qdd)

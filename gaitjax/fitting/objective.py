@@ -38,10 +38,9 @@ from ..dynamics.inertia import BodyInertia
 from ..dynamics.inverse import trial_dynamics
 from ..dynamics.loads import Loads, no_loads
 from ..dynamics.mass import body_kinds
-from ..dynamics.projection import _dense_frame, _tree_frame
-from ..kinematics.consistency import _require_x64, _times
+from ..dynamics.projection import projection_frame
 from ..kinematics.constraints import base_frame, driver_values
-from ..kinematics.measure import check_vectors, measured_coordinates, stack_points
+from ..kinematics.measure import check_times, check_vectors, measured_coordinates, require_x64, stack_points
 from ..kinematics.solve import resolve_method
 from ..model import Model, Topology
 from ..signal.spline import fit_spline
@@ -75,9 +74,9 @@ jax.tree_util.register_dataclass(Trial, data_fields=["t", "points", "vectors", "
 def make_trial(topology: Topology, points: Mapping[str, np.ndarray], t, loads: Loads | None = None) -> Trial:
     """A `Trial` from name → `(T, 3)` trajectories (as `consistent_kinematics` takes them) and
     optional `Loads` of the same frames (`gaitjax.dynamics.make_loads`)."""
-    _require_x64()
+    require_x64()
     P, V, given = stack_points(topology, points)
-    t = _times(t, P.shape[0])
+    t = check_times(t, P.shape[0])
     _, flags = measured_coordinates(topology, jnp.asarray(P), jnp.asarray(t), jnp.asarray(V), given)
     check_vectors(topology, np.asarray(flags))
     if loads is not None and loads.n_frames != len(t):
@@ -257,7 +256,7 @@ def fit_problem(
 
     **Returns:** a `FitProblem`.
     """
-    _require_x64()
+    require_x64()
     topo = model.topology
     free = tuple(free)
     unknown = [k for k in free if k not in KINDS]
@@ -403,8 +402,7 @@ def _trial(problem: FitProblem, model: Model, inertia, offsets, drivers, trial: 
         q, qd, qdd, err = jax.vmap(frame)(spline(trial.t), q0)
     if problem.dynamics and problem.derivatives == "mass-orthogonal":
         measured_spline = fit_spline(trial.t, q0)
-        projection = _tree_frame if problem.method == "tree" else _dense_frame
-        qd, qdd = jax.vmap(partial(projection, model, inertia))(
+        qd, qdd = jax.vmap(partial(projection_frame, model, inertia, method=problem.method))(
             q, measured_spline(trial.t, 1), measured_spline(trial.t, 2), trial.t)
     X = q.reshape(T, -1, 3)
     model_points = X[:, :P] if offsets is None else X[:, :P] + _offset_vectors(topo, X, offsets)

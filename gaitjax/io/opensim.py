@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import DataFileError, TimeBaseError
-from .trial import GroundReactions, Table
+from .trial import MAX_FORCE, MAX_LENGTH, GroundReactions, Table, check_rate, check_values, read_text
 
 __all__ = ["read_grf_mot", "read_sto", "write_grf_mot", "write_sto"]
 
@@ -28,10 +28,14 @@ BODIES = {"right": "calcn_r", "left": "calcn_l"}
 
 
 def read_sto(path) -> Table:
-    """Read an OpenSim `.sto`/`.mot` file into a `Table` (units unknown: `None`)."""
+    """Read an OpenSim `.sto`/`.mot` file into a `Table` (units unknown: `None`).
+
+    Refused with a `DataFileError` naming the file and the line: no `endheader`; nRows or
+    nColumns that are not whole numbers or disagree with the data; inDegrees other than yes/no;
+    column names that are empty, repeated or do not start with `time`; rows of another width or
+    not numeric; infinite values; a time that is missing or does not increase."""
     source = os.fspath(path)
-    with open(source, encoding="utf-8") as fh:
-        lines = fh.read().splitlines()
+    lines = read_text(source).splitlines()
     try:
         end = next(i for i, ln in enumerate(lines) if ln.strip().lower() == "endheader")
     except StopIteration:
@@ -43,18 +47,47 @@ def read_sto(path) -> Table:
             header.append((k.strip(), v.strip()))
         elif i == 0 and ln.strip():
             header.append(("name", ln.strip()))
+    if end + 1 >= len(lines):
+        raise DataFileError(f"{source}: no column names after 'endheader' (line {end + 1}).")
     names = tuple(n.strip() for n in lines[end + 1].split("\t") if n.strip())
-    body = [ln.split() for ln in lines[end + 2 :] if ln.strip()]
-    bad = [i for i, r in enumerate(body) if len(r) != len(names)]
+    if not names or names[0] != "time" or len(set(names)) < len(names):
+        repeated = sorted({n for n in names if names.count(n) > 1})
+        raise DataFileError(
+            f"{source}: line {end + 2} names the columns {list(names[:4])}{'…' if len(names) > 4 else ''}"
+            + (f", repeating {repeated}" if repeated else "")
+            + "; a storage file's tab-separated column names are distinct and start with 'time'."
+        )
+    at = [i + 1 for i in range(end + 2, len(lines)) if lines[i].strip()]  # line numbers of the rows
+    body = [lines[k - 1].split() for k in at]
+    bad = [k for k, r in zip(at, body, strict=True) if len(r) != len(names)]
     if bad:
         raise DataFileError(
-            f"{source}: rows {bad[0] + 1}… have {len(body[bad[0]])} values but the header names {len(names)} columns."
+            f"{source}: line {bad[0]} has {len(lines[bad[0] - 1].split())} values but line {end + 2} names "
+            f"{len(names)} columns."
         )
-    values = np.array(body, dtype=np.float64).reshape(len(body), len(names))
+    if not body:
+        raise DataFileError(f"{source}: no data rows after the column names (line {end + 2}).")
     h = dict(header)
-    for key, n in (("nRows", values.shape[0]), ("nColumns", len(names))):
-        if key in h and int(h[key]) != n:
+    for key, n in (("nRows", len(body)), ("nColumns", len(names))):
+        if key in h and not (h[key].isdigit() and int(h[key]) == n):
             raise DataFileError(f"{source}: header says {key}={h[key]} but the file has {n}.")
+    if h.get("inDegrees", "no").lower() not in ("yes", "no"):
+        raise DataFileError(f"{source}: header says inDegrees={h['inDegrees']}; use yes or no.")
+    values = np.empty((len(body), len(names)))
+    for i, (k, r) in enumerate(zip(at, body, strict=True)):
+        try:
+            values[i] = [float(x) for x in r]
+        except ValueError as e:
+            raise DataFileError(f"{source}: line {k} is not numeric ({e}).") from None
+    check_values(values, names, source, what="column", limit=np.inf, unit="", row="line", numbers=at)
+    check_values(values[:, 0], names, source, what="column", limit=np.inf, unit="s", nan=False, row="line",
+                 numbers=at)  # fmt: skip
+    back = np.flatnonzero(np.diff(values[:, 0]) <= 0)
+    if back.size:
+        raise TimeBaseError(
+            f"{source}: time does not increase at line {at[back[0] + 1]} ({values[back[0] + 1, 0]:g} s after "
+            f"{values[back[0], 0]:g} s)" + (f" and {back.size - 1} more" if back.size > 1 else "") + "."
+        )
     return Table(names, (None,) * len(names), values, source, tuple(header))
 
 
@@ -78,14 +111,12 @@ def write_sto(path, table: Table, *, name: str | None = None, in_degrees: bool =
 
 
 def _clock(t: np.ndarray, source: str) -> tuple[np.ndarray, float]:
-    """Times snapped to `t₀ + k / rate` when they are uniform to within rounding."""
-    steps = np.diff(t)
-    if steps.size == 0 or np.any(steps <= 0):
-        rows = np.flatnonzero(steps <= 0) + 2
-        raise TimeBaseError(f"{source}: time does not increase at rows {rows[:5].tolist()} (of the data).")
-    rate = (t.size - 1) / (t[-1] - t[0])
+    """Times (increasing) snapped to `t₀ + k / rate` when they are uniform to within rounding."""
+    if t.size < 2:
+        raise TimeBaseError(f"{source}: a single row has no sampling rate; ground reactions need two or more.")
+    rate = check_rate((t.size - 1) / (t[-1] - t[0]), source, "the rate of the time column")
     grid = t[0] + np.arange(t.size) / rate
-    return (grid if np.all(np.abs(t - grid) <= 0.1 / rate) else t), float(rate)
+    return (grid if np.all(np.abs(t - grid) <= 0.1 / rate) else t), rate
 
 
 def read_grf_mot(path, external_loads=None, *, threshold: float = 20.0) -> dict[str, GroundReactions]:
@@ -97,7 +128,10 @@ def read_grf_mot(path, external_loads=None, *, threshold: float = 20.0) -> dict[
     - `threshold`: contact threshold on the vertical (y) force (N); outside contact the force and
       torque are zero and the centre of pressure NaN.
 
-    **Returns:** ExternalForce name (e.g. `"right"`, `"left"`) → `GroundReactions`, y up.
+    **Returns:** ExternalForce name (e.g. `"right"`, `"left"`) → `GroundReactions`, y up. Besides
+    `read_sto`'s refusals: an `.xml` that is not well-formed or has no enabled, uniquely named
+    ExternalForce with its three identifiers; columns it names that the `.mot` lacks; forces,
+    points and torques that are NaN, infinite or absurd (beyond 10⁶ N, 10⁶ N·m, 1 km).
     """
     source = os.fspath(path)
     xml = Path(external_loads) if external_loads is not None else Path(source).with_suffix(".xml")
@@ -107,23 +141,39 @@ def read_grf_mot(path, external_loads=None, *, threshold: float = 20.0) -> dict[
         )
     table = read_sto(source)
     t, rate = _clock(table.column("time"), source)
+    try:
+        forces = list(ET.parse(xml).getroot().iter("ExternalForce"))
+    except ET.ParseError as e:
+        raise DataFileError(f"{xml}: not a well-formed ExternalLoads XML file ({e}).") from None
     out = {}
-    for ef in ET.parse(xml).getroot().iter("ExternalForce"):
+    for ef in forces:
         if (ef.findtext("isDisabled") or "").strip().lower() == "true":
             continue
+        name = ef.get("name")
+        if not name or name in out:
+            raise DataFileError(
+                f"{xml}: an ExternalForce {'has no name' if not name else f'named {name!r} appears twice'}; give each "
+                "foot's ExternalForce its own name=."
+            )
         ids = [(ef.findtext(k) or "").strip() for k in ("force_identifier", "point_identifier", "torque_identifier")]
+        if not all(ids):
+            raise DataFileError(
+                f"{xml}: ExternalForce {name!r} lacks a force_identifier, point_identifier or torque_identifier "
+                f"(got {ids})."
+            )
         cols = []
-        for ident in ids:
+        for ident, limit, unit in zip(ids, (MAX_FORCE, MAX_LENGTH, MAX_FORCE), ("N", "m", "N·m"), strict=True):
             names = [f"{ident}{c}" for c in "xyz"]
             missing = [n for n in names if n not in table.names]
             if missing:
                 raise DataFileError(f"{source}: columns {missing} named by {xml} are not in the file.")
             cols.append(np.column_stack([table.column(n) for n in names]))
+            check_values(cols[-1], names, source, what="column", limit=limit, unit=unit, nan=False, row="data row")
         force, cop, torque = cols
         on = force[:, 1] >= threshold
         body = (ef.findtext("applied_to_body") or "").strip()
-        out[ef.get("name")] = GroundReactions(
-            name=ef.get("name"),
+        out[name] = GroundReactions(
+            name=name,
             t=t,
             force=np.where(on[:, None], force, 0.0),
             cop=np.where(on[:, None], cop, np.nan),

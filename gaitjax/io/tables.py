@@ -9,6 +9,7 @@ NaN or infinity becomes `null`.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import os
@@ -18,7 +19,19 @@ from collections.abc import Mapping
 import numpy as np
 
 from .errors import DataFileError, TimeBaseError, UnitsError
-from .trial import GroundReactions, MarkerTrial, Table, axis_vector, length_scale, reactions_from_wrench
+from .trial import (
+    MAX_FORCE,
+    MAX_LENGTH,
+    GroundReactions,
+    MarkerTrial,
+    Table,
+    axis_vector,
+    check_rate,
+    check_values,
+    length_scale,
+    reactions_from_wrench,
+    read_text,
+)
 
 __all__ = ["read_csv", "read_csv_markers", "read_csv_reactions", "write_csv", "write_json_summary"]
 
@@ -26,25 +39,74 @@ _HEAD = re.compile(r"^\s*(?P<name>.*?)\s*(\[(?P<unit>[^\]]*)\])?\s*$")
 
 
 def read_csv(path) -> Table:
-    """Read a CSV table with `name [unit]` headers."""
+    """Read a CSV table with `name [unit]` headers.
+
+    Refused with a `DataFileError` naming the file and the line: an empty file, a first line that
+    holds numbers or empty or repeated names instead of the columns' names, rows of another width
+    or not numeric, infinite values."""
     source = os.fspath(path)
-    with open(source, newline="", encoding="utf-8") as fh:
-        rows = list(csv.reader(fh))
+    reader = csv.reader(io.StringIO(read_text(source), newline=""))
+    rows, at = [], []  # at: the line each row ends on
+    try:
+        for r in reader:
+            rows.append(r)
+            at.append(reader.line_num)
+    except csv.Error as e:
+        raise DataFileError(f"{source}: line {reader.line_num + 1} is not CSV ({e}).") from None
     if not rows:
         raise DataFileError(f"{source}: empty file.")
     heads = [_HEAD.match(h) for h in rows[0]]
     names = tuple(m["name"] for m in heads)
     units = tuple(m["unit"].strip() if m["unit"] is not None else None for m in heads)
-    body = [r for r in rows[1:] if any(x.strip() for x in r)]
+    bad = [n for n in names if not n or _number(n) or names.count(n) > 1]
+    if bad:
+        raise DataFileError(
+            f"{source}: line 1 should name each column once (e.g. 'time [s]'), but holds {bad[:3]}; is the header "
+            "row missing or a name repeated?"
+        )
+    body = [(k, r) for k, r in zip(at[1:], rows[1:], strict=True) if any(x.strip() for x in r)]
+    if not body:
+        raise DataFileError(f"{source}: no data rows after the column names (line 1).")
     values = np.full((len(body), len(names)), np.nan)
-    for i, r in enumerate(body):
+    for i, (k, r) in enumerate(body):
         if len(r) != len(names):
-            raise DataFileError(f"{source}: row {i + 2} has {len(r)} fields, the header {len(names)}.")
+            raise DataFileError(f"{source}: line {k} has {len(r)} fields, the header {len(names)}.")
         try:
             values[i] = [float(x) if x.strip() else np.nan for x in r]
         except ValueError as e:
-            raise DataFileError(f"{source}: row {i + 2} is not numeric: {e}.") from None
+            raise DataFileError(f"{source}: line {k} is not numeric: {e}.") from None
+    check_values(values, names, source, what="column", limit=np.inf, unit="", row="line", numbers=[k for k, _ in body])
     return Table(names, units, values, source)
+
+
+def _number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _clock(table: Table) -> tuple[np.ndarray, float]:
+    """The `time` column — finite, two rows or more, increasing by one step (within a tenth) —
+    and its rate."""
+    source = table.source
+    t = table.column("time")
+    check_values(t, ["time"], source, what="column", limit=np.inf, unit="s", nan=False, row="data row")
+    back = np.flatnonzero(np.diff(t) <= 0)
+    if t.size < 2 or back.size:
+        raise TimeBaseError(
+            f"{source}: the time column does not increase "
+            + (f"(data rows {(back[:5] + 2).tolist()})." if back.size else "(it needs two rows or more).")
+        )
+    rate = check_rate((t.size - 1) / (t[-1] - t[0]), source, "the rate of the time column")
+    off = np.flatnonzero(np.abs(t - t[0] - np.arange(t.size) / rate) > 0.1 / rate)
+    if off.size:
+        raise TimeBaseError(
+            f"{source}: the time column is not sampled uniformly at {rate:g} Hz: data row {off[0] + 1} is at "
+            f"{t[off[0]]:.6g} s instead of {t[0] + off[0] / rate:.6g} s; resample the file (or fix its time column)."
+        )
+    return t, rate
 
 
 def write_csv(path, table: Table) -> None:
@@ -64,6 +126,8 @@ def read_csv_markers(path, *, units: str | None = None, up: str = "+y") -> Marke
         raise DataFileError(f"{source}: needs a 'time [s]' column.")
     axes = [n for n in table.names if n[-2:] in ("_x", "_y", "_z")]
     markers = list(dict.fromkeys(n[:-2] for n in axes))
+    if not markers:
+        raise DataFileError(f"{source}: no '<marker>_x', '_y', '_z' columns; see MarkerTrial.to_table for the layout.")
     cols = []
     for m in markers:
         for c in "xyz":
@@ -80,12 +144,17 @@ def read_csv_markers(path, *, units: str | None = None, up: str = "+y") -> Marke
     if unit and units and unit.lower() != units.lower():
         raise DataFileError(f"{source}: columns are in [{unit}] but units={units!r} was passed.")
     scale = length_scale(unit or units, source, f"marker columns (e.g. {table.names[cols[0]]})")
-    t = table.column("time")
-    steps = np.diff(t)
-    if t.size < 2 or np.any(steps <= 0):
-        raise TimeBaseError(f"{source}: the time column does not increase (rows {np.flatnonzero(steps <= 0)[:5] + 2}).")
-    rate = float((t.size - 1) / (t[-1] - t[0]))
+    t, rate = _clock(table)
     positions = table.values[:, cols].reshape(t.size, len(markers), 3) * scale
+    gaps = np.isnan(positions)
+    partial = gaps.any(axis=2) & ~gaps.all(axis=2)
+    if partial.any():
+        i, m = np.argwhere(partial)[0]
+        raise DataFileError(
+            f"{source}: marker {markers[m]} has only some of its coordinates at frame {i + 1}; leave all three "
+            "empty for a missing marker."
+        )
+    check_values(positions, markers, source, what="marker", limit=MAX_LENGTH, unit="m")
     return MarkerTrial(tuple(markers), positions, t, rate, source, up.lower(), unit or units)
 
 
@@ -96,15 +165,14 @@ def read_csv_reactions(path, *, up: str = "+y", threshold: float = 20.0) -> list
     of pressure along `up`; frames below `threshold` N of vertical force are out of contact."""
     table = read_csv(path)
     source = table.source
-    if "time" not in table.names:
+    if "time" not in table.names or table.units[table.names.index("time")] not in (None, "s"):
         raise DataFileError(f"{source}: needs a 'time [s]' column.")
-    t = table.column("time")
-    if t.size < 2 or np.any(np.diff(t) <= 0):
-        raise TimeBaseError(f"{source}: the time column does not increase.")
+    t, rate = _clock(table)
     names = list(dict.fromkeys(n[: -len("_force_x")] for n in table.names if n.endswith("_force_x")))
     if not names:
         raise DataFileError(f"{source}: no '<name>_force_x' columns; see GroundReactions.to_table for the layout.")
     expected = {"force": "N", "cop": "m", "free_moment": "N.m"}
+    limits = {"force": MAX_FORCE, "cop": MAX_LENGTH, "free_moment": MAX_FORCE}
     u = axis_vector(up)
     out = []
     for name in names:
@@ -118,10 +186,17 @@ def read_csv_reactions(path, *, up: str = "+y", threshold: float = 20.0) -> list
             if units - {unit, unit.replace(".", "·")}:
                 raise UnitsError(f"{source}: {name} {what} columns are in {sorted(map(str, units))}; expected [{unit}]")
             parts[what] = np.column_stack([table.column(c) for c in cols])
+            check_values(parts[what], cols, source, what="column", limit=limits[what], unit=unit,
+                         nan=what != "force", row="sample")  # fmt: skip
         force, cop = parts["force"], parts["cop"]
+        lost = np.flatnonzero((force @ u >= threshold) & np.isnan(cop).any(axis=1))
+        if lost.size:
+            raise DataFileError(
+                f"{source}: {name} carries {force[lost[0]] @ u:.1f} N but has no centre of pressure at samples "
+                f"{lost[0] + 1}–{lost[-1] + 1}; fill its _cop columns where the force reaches {threshold:g} N."
+            )
         floor = float(np.nanmin(cop @ u)) if np.isfinite(cop).any() else 0.0
         moment = np.cross(np.nan_to_num(cop), force) + np.nan_to_num(parts["free_moment"])
-        rate = float((t.size - 1) / (t[-1] - t[0]))
         out.append(reactions_from_wrench(name, t, force, moment, up=up, floor=floor, threshold=threshold,
                                          source=source, rate=rate))  # fmt: skip
     return out

@@ -3,7 +3,9 @@
 Header: line 1 `PathFileType 4 (X/Y/Z) <name>`; lines 2–3 keys and values (DataRate,
 CameraRate, NumFrames, NumMarkers, Units, OrigDataRate, OrigDataStartFrame, OrigNumFrames);
 line 4 `Frame# Time` and the marker names, each over three columns; line 5 `X1 Y1 Z1 …`. Rows
-follow (a blank line may come first); an empty field is a missing marker (NaN).
+follow (a blank line may come first), each with `2 + 3 × NumMarkers` fields (empty ones after
+them are ignored); an empty field (or `nan`) is a missing coordinate, and a marker is missing
+with all three or none.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import os
 import numpy as np
 
 from .errors import DataFileError, TimeBaseError
-from .trial import MarkerTrial, length_scale
+from .trial import MAX_LENGTH, MarkerTrial, check_rate, check_values, length_scale
 
 __all__ = ["read_trc"]
 
@@ -27,8 +29,14 @@ def read_trc(path, *, units: str | None = None, up: str = "+y") -> MarkerTrial:
     - `up`: the lab's signed up axis, which TRC files do not record (OpenSim data: `"+y"`).
 
     **Returns:** a `MarkerTrial`; times are `t₀ + k / DataRate`, checked against the Time column.
+    A header without a positive DataRate, NumFrames or NumMarkers, rows that are not NumFrames or
+    not `2 + 3 × NumMarkers` fields wide, a missing or irregular Time, markers with only some
+    coordinates, and infinite or absurd coordinates (beyond a kilometre) raise a `DataFileError`
+    naming the file and the line.
     """
     source = os.fspath(path)
+    if not os.path.isfile(source):
+        raise DataFileError(f"{source}: no such file.")
     with open(source, encoding="utf-8", errors="replace") as fh:
         lines = fh.read().splitlines()
     if len(lines) < 5 or not lines[0].startswith("PathFileType"):
@@ -45,19 +53,35 @@ def read_trc(path, *, units: str | None = None, up: str = "+y") -> MarkerTrial:
         n_frames, n_markers = int(head["NumFrames"]), int(head["NumMarkers"])
     except (KeyError, ValueError) as e:
         raise DataFileError(f"{source}: header line 3 lacks DataRate, NumFrames or NumMarkers ({e}).") from None
+    rate = check_rate(rate, source, "DataRate (header line 3)")
+    if n_frames < 1 or n_markers < 1:
+        raise DataFileError(
+            f"{source}: header line 3 says NumFrames={n_frames} and NumMarkers={n_markers}; a TRC file holds at "
+            "least one frame of one marker."
+        )
     names = [n.strip() for n in lines[3].split("\t")[2:] if n.strip()]
     if len(names) != n_markers:
         raise DataFileError(f"{source}: header says NumMarkers={n_markers} but line 4 names {len(names)} markers.")
-    rows = [ln.split("\t") for ln in lines[5:] if ln.strip()]
-    if len(rows) != n_frames:
-        raise DataFileError(f"{source}: header says NumFrames={n_frames} but the file has {len(rows)} rows.")
+    at = [i + 1 for i in range(5, len(lines)) if lines[i].strip()]  # line numbers of the rows
+    if len(at) != n_frames:
+        raise DataFileError(
+            f"{source}: header says NumFrames={n_frames} but the file has {len(at)} rows; a truncated file or a "
+            "wrong header."
+        )
     width = 2 + 3 * n_markers
-    data = np.full((n_frames, width), np.nan)
-    for i, r in enumerate(rows):
+    data = np.empty((n_frames, width))
+    for i, k in enumerate(at):
+        r = lines[k - 1].split("\t")
+        if len(r) < width or any(x.strip() for x in r[width:]):
+            raise DataFileError(
+                f"{source}: line {k} has {len(r)} fields; NumMarkers={n_markers} needs {width} (Frame#, Time and "
+                "X, Y, Z per marker), so a column is missing or extra."
+            )
         try:
-            data[i, : min(len(r), width)] = [float(x) if x.strip() else np.nan for x in r[:width]]
+            data[i] = [float(x) if x.strip() else np.nan for x in r[:width]]
         except ValueError as e:
-            raise DataFileError(f"{source}: row {i + 1} (frame {r[0]}) is not numeric: {e}.") from None
+            raise DataFileError(f"{source}: line {k} (frame {r[0]}) is not numeric: {e}.") from None
+    check_values(data[:, 1], ["Time"], source, what="column", limit=np.inf, unit="s", nan=False, row="line", numbers=at)
     t0 = data[0, 1]
     t = t0 + np.arange(n_frames) / rate
     off = np.flatnonzero(np.abs(data[:, 1] - t) > 0.1 / rate)
@@ -67,4 +91,13 @@ def read_trc(path, *, units: str | None = None, up: str = "+y") -> MarkerTrial:
             f"(e.g. {data[off[0], 1]:.6g} s instead of {t[off[0]]:.6g} s); fix the header or the times."
         )
     positions = data[:, 2:].reshape(n_frames, n_markers, 3) * scale
+    gaps = np.isnan(positions)
+    partial = gaps.any(axis=2) & ~gaps.all(axis=2)
+    if partial.any():
+        i, m = np.argwhere(partial)[0]
+        raise DataFileError(
+            f"{source}: marker {names[m]} has only some of its coordinates at line {at[i]}; leave all three empty "
+            "for a missing marker."
+        )
+    check_values(positions, names, source, what="marker", limit=MAX_LENGTH, unit="m", row="line", numbers=at)
     return MarkerTrial(tuple(names), positions, t, rate, source, up.lower(), declared or units)

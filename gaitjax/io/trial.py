@@ -21,24 +21,88 @@ contact the force and free moment are zero and the centre of pressure is NaN.
 
 from __future__ import annotations
 
+import math
+import os
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .errors import DataFileError, MarkerError, UnitsError
+from .errors import DataFileError, MarkerError, TimeBaseError, UnitsError
 
 __all__ = [
     "LENGTH_UNITS",
+    "MAX_FORCE",
+    "MAX_LENGTH",
+    "MAX_RATE",
     "GroundReactions",
     "MarkerTrial",
     "Table",
     "axis_vector",
+    "check_rate",
+    "check_values",
     "lab_rotation",
     "length_scale",
     "reactions_from_wrench",
+    "read_text",
 ]
 
 LENGTH_UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3}
+#: Magnitudes no gait measurement reaches; beyond them a value is garbage or in the wrong unit.
+MAX_LENGTH = 1e3  # m: a coordinate a kilometre from the lab origin
+MAX_FORCE = 1e6  # N, and N·m for moments: a hundred tonnes on one plate
+MAX_RATE = 1e6  # Hz
+
+
+def read_text(source: str) -> str:
+    """A UTF-8 text file's contents; a missing or undecodable file raises `DataFileError`."""
+    if not os.path.isfile(source):
+        raise DataFileError(f"{source}: no such file.")
+    with open(source, "rb") as fh:
+        raw = fh.read()
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = raw[: e.start].count(b"\n") + 1
+        raise DataFileError(f"{source}: line {line} is not UTF-8 text ({e.reason} at byte {e.start}); is it a text file?") from None
+
+
+def check_rate(rate, source: str, what: str) -> float:
+    """A sampling rate in Hz; refuse one that is not finite, not positive or above `MAX_RATE`."""
+    r = float(rate)
+    if not (math.isfinite(r) and 0.0 < r <= MAX_RATE):
+        raise TimeBaseError(
+            f"{source}: {what} is {r:g} Hz; a sampling rate must be finite, positive and at most "
+            f"{MAX_RATE:g} Hz. Fix the file's header (or its time column)."
+        )
+    return r
+
+
+def check_values(values, names, source: str, *, what: str, limit: float, unit: str, nan: bool = True,
+                 row: str = "frame", numbers=None) -> None:  # fmt: skip
+    """Refuse infinite values, magnitudes above `limit` and, unless `nan` (a missing sample),
+    NaN in `values` `(N, C, ...)`; the message names column `names[c]` and the `row`s by
+    `numbers` (`(N,)`, e.g. line numbers; by default 1 … N)."""
+    v = np.asarray(values, dtype=np.float64)
+    if v.size == 0:
+        return
+    flat = v.reshape(v.shape[0], v.shape[1] if v.ndim > 1 else 1, -1)
+    with np.errstate(invalid="ignore"):
+        bad = np.isinf(flat) | (np.abs(flat) > limit)
+    if not nan:
+        bad |= np.isnan(flat)
+    cols = np.flatnonzero(bad.any(axis=(0, 2)))
+    if cols.size:
+        c = cols[0]
+        rows = np.flatnonzero(bad[:, c].any(axis=1))
+        shown = flat[rows[0], c][bad[rows[0], c]][0]
+        at = np.arange(1, v.shape[0] + 1) if numbers is None else np.asarray(numbers)
+        span = f"{row} {at[rows[0]]}" + (f"–{at[rows[-1]]} ({rows.size} {row}s)" if rows.size > 1 else "")
+        bound = f" within ±{limit:g} {unit}" if math.isfinite(limit) else ""
+        raise DataFileError(
+            f"{source}: {what} {names[c]} is {shown:g}{' ' + unit if unit else ''} at {span}; values must be finite{bound}"
+            f"{'' if nan else ', not NaN'}. Check the file's units and scale"
+            f"{', and leave missing samples empty' if nan else ''}."
+        )
 
 
 def length_scale(units: str | None, source: str, what: str) -> float:

@@ -7,10 +7,12 @@ from .consistency import (
     calibrate,
     check_model,
     consistent_kinematics,
+    driver_histories,
+    driver_motion,
     spline_kinematics,
 )
 from .constraints import driver_values, gamma, local_jacobian, nu, phi, phi_q
-from .measure import MissingDataError, measured_coordinates, model_from_coordinates
+from .measure import MissingDataError, check_times, measured_coordinates, model_from_coordinates, require_x64
 from .solve import solve_frame, tree_structure
 
 __all__ = [
@@ -19,8 +21,11 @@ __all__ = [
     "MissingDataError",
     "ProjectionError",
     "calibrate",
+    "check_times",
     "check_model",
     "consistent_kinematics",
+    "driver_histories",
+    "driver_motion",
     "driver_values",
     "gamma",
     "local_jacobian",
@@ -29,6 +34,7 @@ __all__ = [
     "nu",
     "phi",
     "phi_q",
+    "require_x64",
     "solve_frame",
     "spline_kinematics",
     "tree_structure",

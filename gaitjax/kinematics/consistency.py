@@ -1,9 +1,12 @@
 """Kinematically consistent positions, velocities and accelerations of a whole trial
-(Silva & Ambrósio 2002, §5.1; METHOD.md §4), and the non-consistent spline baseline.
+(Silva & Ambrósio 2002, §5.1; docs/method.md §4), and the non-consistent spline baseline.
+
+Measured coordinates, splines and checks run in NumPy; every per-frame solve runs through a
+compiled `gaitjax.programs.FrameProgram`, so a trial of another length or subject reuses it.
 
 ```python
 model = calibrate(topology, points, t)             # lengths and angles: trial averages
-sol = consistent_kinematics(model, points, t)      # q, q̇, q̈ for every frame, one jit call
+sol = consistent_kinematics(model, points, t)      # q, q̇, q̈ for every frame
 base = spline_kinematics(topology, points, t)      # the non-consistent comparison
 ```
 """
@@ -11,7 +14,6 @@ base = spline_kinematics(topology, points, t)      # the non-consistent comparis
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import partial
 from typing import Mapping
 
 import jax
@@ -19,17 +21,20 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..model import Model, ModelError, Topology
-from ..signal.spline import CubicSpline, fit_spline
+from ..programs import FrameProgram
+from ..signal.spline import CubicSpline, interpolate
 from .constraints import driver_values, phi_q
 from .measure import (
     MissingDataError,
+    check_times,
     check_vectors,
     frame_ranges,
     measured_coordinates,
     model_from_coordinates,
+    require_x64,
     stack_points,
 )
-from .solve import map_frames, resolve_method, solve_frame
+from .solve import resolve_method, solve_frame
 
 __all__ = [
     "Kinematics",
@@ -38,6 +43,7 @@ __all__ = [
     "calibrate",
     "check_model",
     "consistent_kinematics",
+    "driver_histories",
     "spline_kinematics",
 ]
 
@@ -88,45 +94,32 @@ jax.tree_util.register_dataclass(
 )
 
 
-def _require_x64() -> None:
-    if not jax.config.jax_enable_x64:
-        raise RuntimeError(
-            "gaitjax needs float64: jax_enable_x64 was switched off after importing gaitjax; "
-            "re-enable it with jax.config.update('jax_enable_x64', True)"
-        )
-
-
-def _times(t, n_frames: int) -> np.ndarray:
-    t = np.asarray(t, dtype=np.float64)
-    if t.shape != (n_frames,):
-        raise MissingDataError(f"t must have shape ({n_frames},) like the points, got {t.shape}")
-    if n_frames < 4:
-        raise MissingDataError(f"a trial needs at least 4 frames for cubic splines, got {n_frames}")
-    if not np.all(np.diff(t) > 0):
-        raise MissingDataError(f"t must be strictly increasing (first bad frame {np.argmax(np.diff(t) <= 0) + 1})")
-    return t
-
-
 def _inputs(topology: Topology, points: Mapping[str, np.ndarray], t):
     """Checked ``(P, V, given, t)``: points, given vectors (see `stack_points`), times."""
-    _require_x64()
+    require_x64()
     P, V, given = stack_points(topology, points)
-    return P, V, given, _times(t, P.shape[0])
-
-
-_measured_coordinates = jax.jit(measured_coordinates, static_argnums=(0, 4))
-
-
-@jax.jit
-def _constraint_jacobian(model: Model, X: jax.Array) -> jax.Array:
-    return phi_q(model, lambda t: jnp.zeros(model.topology.n_dof), X, 0.0)
+    return P, V, given, check_times(t, P.shape[0])
 
 
 def _measure(topology: Topology, points, t):
     P, V, given, t = _inputs(topology, points, t)
-    X, flags = _measured_coordinates(topology, jnp.asarray(P), jnp.asarray(t), jnp.asarray(V), given)
-    check_vectors(topology, np.asarray(flags))
+    X, flags = measured_coordinates(topology, P, t, V, given)
+    check_vectors(topology, flags)
     return X, flags, t
+
+
+_DRIVERS = FrameProgram("driver_values", lambda model, q: (driver_values(model, q),))
+_JACOBIAN = FrameProgram("constraint_jacobian", lambda model, X: (phi_q(model, _no_motion(model), X, 0.0),), chunk=1)
+
+
+def _no_motion(model: Model):
+    return lambda t: jnp.zeros(model.topology.n_dof)
+
+
+def driver_histories(model: Model, q) -> np.ndarray:
+    """``φ(q)`` `(T, n_dof)` of every driver at every frame of `q` `(T, n)`: the measured
+    driver histories (angles wrapped to ``(−π, π]``; base positions in m)."""
+    return _DRIVERS(model, np.asarray(q).reshape(len(q), -1))[0]
 
 
 def check_model(model: Model, X: jax.Array) -> None:
@@ -151,7 +144,7 @@ def check_model(model: Model, X: jax.Array) -> None:
                 f"vector {topo.slot_names[b.vector]!r}) is {kind}; choose a vector out of that "
                 f"{'plane' if b.kind == '3p1v' else 'line'}"
             )
-    J = np.asarray(_constraint_jacobian(model, jnp.asarray(X)))
+    J = _JACOBIAN(model, X[None])[0][0]
     n_dot = len(topo.dot_rows)
     singular = [topo.drivers[r - n_dot].name for r in np.nonzero(~np.isfinite(J).all(axis=1))[0]]
     if singular:
@@ -192,31 +185,27 @@ def calibrate(topology: Topology, points: Mapping[str, np.ndarray], t) -> Model:
     return model
 
 
-@partial(jax.jit, static_argnames=("given", "method", "tol", "max_iter"))
-def _consistency(model: Model, P, V, t, given: tuple, method: str, tol: float, max_iter: int):
-    topo = model.topology
-    X, fallback = measured_coordinates(topo, P, t, V, given)
-    q_measured = X.reshape(X.shape[0], -1)
-    theta = jax.vmap(lambda q: driver_values(model, q))(q_measured)
-    angular = np.array([d.kind != "position" for d in topo.drivers])
-    theta = jnp.where(angular, jnp.unwrap(theta, axis=0), theta)
-    motion = fit_spline(t, theta)
-    frame = partial(solve_frame, model, motion, method=method, tol=tol, max_iter=max_iter)
-    fs = map_frames(lambda x: frame(*x), (q_measured, t))
-    finite = jnp.isfinite(fs.q).all(1) & jnp.isfinite(fs.qd).all(1) & jnp.isfinite(fs.qdd).all(1)
-    return KinematicsSolution(
-        topology=topo,
-        t=t,
-        q=fs.q,
-        qd=fs.qd,
-        qdd=fs.qdd,
-        phi_initial=fs.phi_initial,
-        phi_max=fs.phi_max,
-        iterations=fs.iterations,
-        converged=(fs.phi_max <= tol) & finite,
-        motion=motion,
-        vector_fallback=fallback,
-    )
+def _projection_frame(model: Model, frame, *, method: str, tol: float, max_iter: int):
+    """One frame of `consistent_kinematics`. The drivers' motion near ``t`` is its Taylor
+    polynomial from the spline's ``θ, θ̇, θ̈`` at ``t``: ``Φ``, ``ν`` and ``γ`` at ``t`` are
+    those of the spline itself, and the program does not depend on the trial's length."""
+    q0, t, theta, theta_d, theta_dd = frame
+    motion = lambda s: theta + (s - t) * (theta_d + 0.5 * (s - t) * theta_dd)  # noqa: E731
+    fs = solve_frame(model, motion, q0, t, method=method, tol=tol, max_iter=max_iter)
+    return fs.q, fs.qd, fs.qdd, fs.phi_initial, fs.phi_max, fs.iterations
+
+
+_PROJECTION = FrameProgram("consistent_kinematics", _projection_frame)
+
+
+def driver_motion(model: Model, q_measured: np.ndarray, t: np.ndarray):
+    """The drivers' motion ``θ(t)``: cubic splines through the measured driver histories
+    (angles unwrapped). **Returns:** ``(spline, θ, θ̇, θ̈)``, the last three `(T, n_dof)` at `t`."""
+    theta = driver_histories(model, q_measured)
+    angular = np.array([d.kind != "position" for d in model.topology.drivers], dtype=bool)
+    theta = np.where(angular, np.unwrap(theta, axis=0), theta)
+    spline, theta_d, theta_dd = interpolate(t, theta)
+    return spline, theta, theta_d, theta_dd
 
 
 def consistent_kinematics(
@@ -229,7 +218,8 @@ def consistent_kinematics(
     max_iter: int = 20,
     throw: bool = True,
 ) -> KinematicsSolution:
-    """Kinematically consistent ``q, q̇, q̈`` for every frame of a trial, in one jitted call.
+    """Kinematically consistent ``q, q̇, q̈`` for every frame of a trial (one compiled per-frame
+    program, reused by every trial of the same model structure).
 
     **Arguments:**
     - `model`: from `calibrate` (trial averages) or `model_from_coordinates` (given pose).
@@ -242,14 +232,21 @@ def consistent_kinematics(
 
     **Returns:** a `KinematicsSolution`.
 
-    Steps (METHOD.md §4): unit vectors from the points; driver angles ``θ`` measured at every
+    Steps (docs/method.md §4): unit vectors from the points; driver angles ``θ`` measured at every
     frame and interpolated by cubic splines; per frame, Newton–Raphson from the measured
     coordinates onto ``Φ(q, t) = 0``; then ``Φ_q q̇ = ν`` and ``Φ_q q̈ = γ``.
     """
-    P, V, given, t = _inputs(model.topology, points, t)
-    method = resolve_method(model.topology, method)
-    sol = _consistency(model, jnp.asarray(P), jnp.asarray(V), jnp.asarray(t), given, method, tol, max_iter)
-    check_vectors(model.topology, np.asarray(sol.vector_fallback))
+    topo = model.topology
+    method = resolve_method(topo, method)
+    X, fallback, t = _measure(topo, points, t)
+    q_measured = X.reshape(X.shape[0], -1)
+    motion, theta, theta_d, theta_dd = driver_motion(model, q_measured, t)
+    frames = (q_measured, t, theta, theta_d, theta_dd)
+    q, qd, qdd, phi_initial, phi_max, iterations = _PROJECTION(model, frames, method=method, tol=tol,
+                                                               max_iter=max_iter)  # fmt: skip
+    finite = np.isfinite(q).all(1) & np.isfinite(qd).all(1) & np.isfinite(qdd).all(1)
+    sol = KinematicsSolution(topo, t, q, qd, qdd, phi_initial, phi_max, iterations, (phi_max <= tol) & finite,
+                             motion, fallback)  # fmt: skip
     bad = np.nonzero(~np.asarray(sol.converged))[0]
     if throw and bad.size:
         worst = np.nanmax(np.where(np.isfinite(sol.phi_max), sol.phi_max, np.inf)[bad])
@@ -266,5 +263,5 @@ def spline_kinematics(topology: Topology, points: Mapping[str, np.ndarray], t) -
     second time derivatives (the paper's §2), frame by frame."""
     X, _, t = _measure(topology, points, t)
     q = X.reshape(X.shape[0], -1)
-    s = fit_spline(jnp.asarray(t), q)
-    return Kinematics(topology, jnp.asarray(t), q, s(t, 1), s(t, 2))
+    _, qd, qdd = interpolate(t, q)
+    return Kinematics(topology, t, q, qd, qdd)

@@ -1,6 +1,6 @@
 """Constraint equations ``Φ(q, t) = 0`` and, by autodiff, ``Φ_q``, ``ν = −Φ_t`` and ``γ``.
 
-Rows are grouped by kind (STYLE.md, the MJX way): each kind has one small row function of the
+Rows are grouped by kind, as MuJoCo MJX groups its constraints: each kind has one small row function of the
 slots it touches, `vmap`ped over the kind's index arrays. Row order: the rigid (dot-product)
 rows of `Topology.dot_rows`, then one row per driver in `Topology.drivers` order.
 
@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..model import Model, Topology, dot_constants
+from .measure import array_namespace
 
 __all__ = [
     "phi",
@@ -67,15 +68,16 @@ def _position_row(x, axis, theta):
 def base_frame(b1, b2, frame=((0, 1), (2, 1))):
     """Orthonormal right-handed frame ``[e_x, e_y, e_z]`` (columns) with ``s₁ e_{a₁} ∥ b₁`` and
     ``s₂ e_{a₂} ∥ b₁ × b₂`` for ``frame = ((a₁, s₁), (a₂, s₂))``; default ``e_x ∥ b₁``,
-    ``e_z ∥ b₁ × b₂``."""
+    ``e_z ∥ b₁ × b₂``. NumPy in, NumPy out; JAX arrays in: traced by JAX."""
+    xp = array_namespace(b1, b2)
     (a1, s1), (a2, s2) = frame
-    n = jnp.cross(b1, b2)
+    n = xp.cross(b1, b2)
     e = [None, None, None]
-    e[a1] = s1 * b1 / jnp.linalg.norm(b1)
-    e[a2] = s2 * n / jnp.linalg.norm(n)
+    e[a1] = s1 * b1 / xp.linalg.norm(b1)
+    e[a2] = s2 * n / xp.linalg.norm(n)
     a3 = 3 - a1 - a2
-    e[a3] = jnp.cross(e[(a3 + 1) % 3], e[(a3 + 2) % 3])
-    return jnp.stack(e, axis=1)
+    e[a3] = xp.cross(e[(a3 + 1) % 3], e[(a3 + 2) % 3])
+    return xp.stack(e, axis=1)
 
 
 def cardan_sc(R, sequence):

@@ -18,7 +18,8 @@ import numpy as np
 
 from ..model import Model, ModelError, Topology, geometry_constants
 
-__all__ = ["MissingDataError", "stack_points", "measured_coordinates", "frame_ranges"]
+__all__ = ["MissingDataError", "array_namespace", "check_times", "frame_ranges", "measured_coordinates", "require_x64",
+           "stack_points"]
 
 DEGENERATE = 1e-3
 
@@ -36,6 +37,27 @@ def frame_ranges(frames: np.ndarray) -> str:
     starts = np.concatenate([[frames[0]], frames[breaks + 1]])
     ends = np.concatenate([frames[breaks], [frames[-1]]])
     return ", ".join(f"{a}" if a == b else f"{a}–{b}" for a, b in zip(starts, ends, strict=True))
+
+
+def require_x64() -> None:
+    """Refuse to run in float32: the projection's accuracy (max|Φ| ≤ 1e-10) needs float64."""
+    if not jax.config.jax_enable_x64:
+        raise RuntimeError(
+            "gaitjax needs float64: jax_enable_x64 was switched off after importing gaitjax; "
+            "re-enable it with jax.config.update('jax_enable_x64', True)"
+        )
+
+
+def check_times(t, n_frames: int) -> np.ndarray:
+    """`t` as float64 `(n_frames,)`, strictly increasing, at least 4 frames (cubic splines)."""
+    t = np.asarray(t, dtype=np.float64)
+    if t.shape != (n_frames,):
+        raise MissingDataError(f"t must have shape ({n_frames},) like the points, got {t.shape}")
+    if n_frames < 4:
+        raise MissingDataError(f"a trial needs at least 4 frames for cubic splines, got {n_frames}")
+    if not np.all(np.diff(t) > 0):
+        raise MissingDataError(f"t must be strictly increasing (first bad frame {np.argmax(np.diff(t) <= 0) + 1})")
+    return t
 
 
 def stack_points(topology: Topology, points: Mapping[str, np.ndarray]):
@@ -80,24 +102,40 @@ def stack_points(topology: Topology, points: Mapping[str, np.ndarray]):
     return X[:, : topology.n_points], V, given
 
 
-def _unit_with_fallback(e: jax.Array, norm_ref: jax.Array, t: jax.Array):
+def array_namespace(*arrays):
+    """`jax.numpy` when any argument is a JAX array (or tracer), else NumPy: the measured
+    coordinates are computed in NumPy for the pipeline (no compilation, any trial length)
+    and traced by JAX where they are differentiated (`gaitjax.fitting`)."""
+    return jnp if any(isinstance(a, jax.Array) for a in arrays) else np
+
+
+def _running(x, op: str, reverse: bool = False):
+    """Running maximum or minimum along axis 0, in `x`'s namespace."""
+    if isinstance(x, jax.Array):
+        return (jax.lax.cummax if op == "max" else jax.lax.cummin)(x, axis=0, reverse=reverse)
+    ufunc = np.maximum if op == "max" else np.minimum
+    return ufunc.accumulate(x[::-1], axis=0)[::-1] if reverse else ufunc.accumulate(x, axis=0)
+
+
+def _unit_with_fallback(e, norm_ref, t):
     """Normalize `e` `(T, V, 3)`; frames with ``|e| < 10⁻³ norm_ref`` (`(T, V)` or `(V,)`) are
     interpolated from the valid frames of their vector."""
-    n = jnp.linalg.norm(e, axis=-1)
+    xp = array_namespace(e, norm_ref, t)
+    n = xp.linalg.norm(e, axis=-1)
     valid = n > DEGENERATE * norm_ref
     T = t.shape[0]
-    idx = jnp.broadcast_to(jnp.arange(T)[:, None], valid.shape)
-    prev = jax.lax.cummax(jnp.where(valid, idx, -1), axis=0)
-    nxt = jax.lax.cummin(jnp.where(valid, idx, T), axis=0, reverse=True)
-    prev, nxt = jnp.where(prev >= 0, prev, nxt), jnp.where(nxt < T, nxt, prev)
-    prev, nxt = jnp.clip(prev, 0, T - 1), jnp.clip(nxt, 0, T - 1)  # all invalid: refused later
-    u = e / jnp.where(valid, n, 1.0)[..., None]
+    idx = xp.broadcast_to(xp.arange(T)[:, None], valid.shape)
+    prev = _running(xp.where(valid, idx, -1), "max")
+    nxt = _running(xp.where(valid, idx, T), "min", reverse=True)
+    prev, nxt = xp.where(prev >= 0, prev, nxt), xp.where(nxt < T, nxt, prev)
+    prev, nxt = xp.clip(prev, 0, T - 1), xp.clip(nxt, 0, T - 1)  # all invalid: refused later
+    u = e / xp.where(valid, n, 1.0)[..., None]
     span = t[nxt] - t[prev]
-    w = jnp.where(span > 0, (t[:, None] - t[prev]) / jnp.where(span > 0, span, 1.0), 0.0)[..., None]
-    column = jnp.arange(e.shape[1])
+    w = xp.where(span > 0, (t[:, None] - t[prev]) / xp.where(span > 0, span, 1.0), 0.0)[..., None]
+    column = xp.arange(e.shape[1])
     interp = (1 - w) * u[prev, column] + w * u[nxt, column]
-    interp = interp / jnp.linalg.norm(interp, axis=-1, keepdims=True)
-    return jnp.where(valid[..., None], u, interp), ~valid
+    interp = interp / xp.linalg.norm(interp, axis=-1, keepdims=True)
+    return xp.where(valid[..., None], u, interp), ~valid
 
 
 def _waves(topology: Topology, given) -> list[list[int]]:
@@ -110,42 +148,41 @@ def _waves(topology: Topology, given) -> list[list[int]]:
     return [[k for k, d in enumerate(depth) if d == level] for level in range(max(depth, default=-1) + 1)]
 
 
-def measured_coordinates(
-    topology: Topology, points: jax.Array, t: jax.Array, vectors: jax.Array | None = None, given=()
-):
+def measured_coordinates(topology: Topology, points, t, vectors=None, given=()):
     """Measured natural coordinates ``X`` `(T, P+V, 3)` from points `(T, P, 3)` (and the
     `vectors` `(T, V, 3)` flagged in `given`), and the `(T, V)` mask of frames where a vector
     recipe was degenerate (see module docstring). Recipes are evaluated in batches, one per
-    kind and dependency level."""
-    T, P = points.shape[0], topology.n_points
-    Xz = jnp.concatenate([points, jnp.zeros((T, topology.n_vectors + 1, 3))], axis=1)
-    flags = jnp.zeros((T, topology.n_vectors), bool)
+    kind and dependency level; NumPy in, NumPy out (JAX arrays in: traced by JAX)."""
+    xp = array_namespace(points, t, vectors)
+    T, P, V = points.shape[0], topology.n_points, topology.n_vectors
+    slots = [points[:, p] for p in range(P)] + [None] * V + [xp.zeros((T, 3))]
+    flags = [xp.zeros(T, bool)] * V
     for wave in _waves(topology, given):
         kinds: dict[str, list[int]] = {}
         for k in wave:
             kind = "given" if k < len(given) and given[k] else topology.recipes[k].kind
             kinds.setdefault(kind, []).append(k)
         for kind, ks in kinds.items():
-            ks_ = np.array(ks)
             if kind == "fixed":
-                fixed = jnp.asarray([topology.recipes[k].fixed for k in ks])
-                Xz = Xz.at[:, P + ks_].set(jnp.broadcast_to(fixed, (T,) + fixed.shape))
+                for k in ks:
+                    slots[P + k] = xp.broadcast_to(xp.asarray(topology.recipes[k].fixed, dtype=float), (T, 3))
                 continue
             if kind == "given":
-                e = vectors[:, ks_]
-                ref = jnp.max(jnp.linalg.norm(e, axis=-1), axis=0)
+                e = vectors[:, np.array(ks)]
+                ref = xp.max(xp.linalg.norm(e, axis=-1), axis=0)
             else:
                 s = np.array([topology.recipes[k].slots for k in ks])
-                e = Xz[:, s[:, 1]] - Xz[:, s[:, 0]]
-                ref = jnp.max(jnp.linalg.norm(e, axis=-1), axis=0)
+                e = xp.stack([slots[j] - slots[i] for i, j in s[:, :2]], axis=1)
+                ref = xp.max(xp.linalg.norm(e, axis=-1), axis=0)
                 if kind == "normal":
-                    b = Xz[:, s[:, 3]] - Xz[:, s[:, 2]]
-                    ref = jnp.linalg.norm(e, axis=-1) * jnp.linalg.norm(b, axis=-1)
-                    e = jnp.cross(e, b)
+                    b = xp.stack([slots[j] - slots[i] for i, j in s[:, 2:]], axis=1)
+                    ref = xp.linalg.norm(e, axis=-1) * xp.linalg.norm(b, axis=-1)
+                    e = xp.cross(e, b)
             u, flag = _unit_with_fallback(e, ref, t)
-            Xz = Xz.at[:, P + ks_].set(u)
-            flags = flags.at[:, ks_].set(flag)
-    return Xz[:, :-1], flags
+            for i, k in enumerate(ks):
+                slots[P + k], flags[k] = u[:, i], flag[:, i]
+    X = xp.stack(slots[:-1], axis=1)
+    return X, (xp.stack(flags, axis=1) if V else xp.zeros((T, 0), bool))
 
 
 def check_vectors(topology: Topology, flags: np.ndarray) -> None:
@@ -158,7 +195,7 @@ def check_vectors(topology: Topology, flags: np.ndarray) -> None:
         )
 
 
-def model_from_coordinates(topology: Topology, X: jax.Array) -> Model:
+def model_from_coordinates(topology: Topology, X) -> Model:
     """`Model` whose lengths and angles are those of `X` `(…, P+V, 3)`, averaged over frames."""
-    lengths, angles = geometry_constants(topology, jnp.asarray(X))
-    return Model(topology, lengths, angles)
+    lengths, angles = geometry_constants(topology, X)
+    return Model(topology, jnp.asarray(lengths), jnp.asarray(angles))

@@ -42,6 +42,7 @@ lacks it: ``SACR = ["VSAC"]``.
 
 from __future__ import annotations
 
+import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
@@ -167,10 +168,9 @@ class MarkerMap:
 
 
 def _names(value, where: str) -> tuple[str, ...]:
-    if isinstance(value, str):
-        return (value,)
-    if isinstance(value, list) and value and all(isinstance(v, str) for v in value):
-        return tuple(value)
+    names = [value] if isinstance(value, str) else value
+    if isinstance(names, list) and names and all(isinstance(v, str) and v.strip() for v in names):
+        return tuple(names)
     raise MarkerMapError(f"{where}: expected a marker name or a non-empty list of names, got {value!r}")
 
 
@@ -214,8 +214,9 @@ def _rule(name: str, value, where: str) -> PointRule:
     ops = value["between"]
     if not (isinstance(ops, list) and len(ops) == 2):
         raise MarkerMapError(f"{where}.between: expected two operands [a, b], got {ops!r}")
-    if not isinstance(value.get("at"), (int, float)) or isinstance(value.get("at"), bool):
-        raise MarkerMapError(f"{where}: 'between' needs a number 'at' (the fraction from a to b)")
+    at = value.get("at")
+    if not isinstance(at, (int, float)) or isinstance(at, bool) or not math.isfinite(at):
+        raise MarkerMapError(f"{where}: 'between' needs a number 'at' (the finite fraction from a to b), got {at!r}")
     operands = tuple(_names(op, f"{where}.between") for op in ops)
     return PointRule(name, "between", operands=operands, at=float(value["at"]), cluster=cluster)
 
@@ -240,14 +241,15 @@ def load_marker_map(source: str | Path | Mapping) -> MarkerMap:
         where = str(source)
         try:
             with open(source, "rb") as fh:
-                data = tomllib.load(fh)
+                raw = fh.read()
         except FileNotFoundError:
             raise MarkerMapError(
                 f"marker map {where} not found; give a TOML file or one of the bundled maps: "
                 f"{', '.join(BUILTIN_MAPS)}"
             ) from None
-        except tomllib.TOMLDecodeError as e:
-            raise MarkerMapError(f"{where}: not valid TOML ({e})") from None
+        except OSError as e:
+            raise MarkerMapError(f"marker map {where} cannot be read ({e.strerror})") from None
+        data = _toml(raw, where)
     points = data.get("points")
     if not isinstance(points, Mapping) or not points:
         raise MarkerMapError(f"{where}: no [points] table (model point = marker or [markers])")
@@ -255,12 +257,36 @@ def load_marker_map(source: str | Path | Mapping) -> MarkerMap:
     if unknown:
         allowed = "points, vectors, aliases, name, up, forward"
         raise MarkerMapError(f"{where}: unknown top-level key(s) {unknown}; allowed: {allowed}")
+    for key in ("vectors", "aliases"):
+        if not isinstance(data.get(key, {}), Mapping):
+            raise MarkerMapError(f"{where}: '{key}' must be a table ([{key}]), got {data[key]!r}")
+    for key in ("name", "up", "forward"):
+        if not isinstance(data.get(key, ""), str):
+            raise MarkerMapError(f"{where}: '{key}' must be a string, got {data[key]!r}")
+    up, forward = data.get("up", ""), data.get("forward", "")
+    for key, axis in (("up", up), ("forward", forward)):
+        if axis and axis.strip().lower().lstrip("+-") not in ("x", "y", "z"):
+            raise MarkerMapError(f"{where}: {key} = {axis!r} is not a lab axis; use 'y', 'z', '+x', '-y', …")
     rules = {n: _rule(n, v, f"{where}: points.{n}") for n, v in points.items()}
     _check_order(rules, where)
     aliases = {k: _names(v, f"{where}: aliases.{k}") for k, v in data.get("aliases", {}).items()}
-    up, forward = str(data.get("up", "")), str(data.get("forward", ""))
     vectors = {n: _vector(n, v, f"{where}: vectors.{n}") for n, v in data.get("vectors", {}).items()}
-    return MarkerMap(rules, vectors, aliases, str(data.get("name", "")), up, forward, where)
+    return MarkerMap(rules, vectors, aliases, data.get("name", ""), up, forward, where)
+
+
+
+def _toml(raw: bytes, where: str) -> dict:
+    """A TOML document's tables; `MarkerMapError` naming `where` and the line otherwise."""
+    try:
+        return tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as e:
+        line = raw[: e.start].count(b"\n") + 1
+        why = f"line {line} is not UTF-8 text ({e.reason})"
+    except tomllib.TOMLDecodeError as e:
+        why = str(e)
+    except RecursionError:
+        why = "arrays or tables nested too deeply"
+    raise MarkerMapError(f"{where}: not valid TOML ({why})")
 
 
 def builtin_map(name: str) -> MarkerMap:

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .topology import Topology
 
@@ -40,14 +41,16 @@ def dot_constants(model: Model) -> jax.Array:
     return length[arr["length_v"]] * length[arr["length_w"]] * cos[arr["angle"]]
 
 
-def geometry_constants(topology: Topology, X: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Lengths and angles of a pose ``X`` `(…, P+V, 3)`, averaged over any leading frame axes."""
-    Xz = jnp.concatenate([X, jnp.zeros(X.shape[:-2] + (1, 3), X.dtype)], axis=-2)
-    seg = jnp.asarray(topology.segments, dtype=jnp.int32).reshape(-1, 2)
-    lengths = jnp.linalg.norm(Xz[..., seg[:, 1], :] - Xz[..., seg[:, 0], :], axis=-1)
-    pairs = jnp.asarray(topology.angle_pairs, dtype=jnp.int32).reshape(-1, 4)
+def geometry_constants(topology: Topology, X) -> tuple[np.ndarray, np.ndarray]:
+    """Lengths and angles of a pose ``X`` `(…, P+V, 3)`, averaged over any leading frame axes
+    (in NumPy: the constants of a calibration, computed once per trial)."""
+    X = np.asarray(X, dtype=np.float64)
+    Xz = np.concatenate([X, np.zeros(X.shape[:-2] + (1, 3))], axis=-2)
+    seg = np.asarray(topology.segments, dtype=np.int32).reshape(-1, 2)
+    lengths = np.linalg.norm(Xz[..., seg[:, 1], :] - Xz[..., seg[:, 0], :], axis=-1)
+    pairs = np.asarray(topology.angle_pairs, dtype=np.int32).reshape(-1, 4)
     v = Xz[..., pairs[:, 1], :] - Xz[..., pairs[:, 0], :]
     w = Xz[..., pairs[:, 3], :] - Xz[..., pairs[:, 2], :]
-    angles = jnp.arctan2(jnp.linalg.norm(jnp.cross(v, w), axis=-1), jnp.sum(v * w, axis=-1))
+    angles = np.arctan2(np.linalg.norm(np.cross(v, w), axis=-1), np.sum(v * w, axis=-1))
     frames = tuple(range(X.ndim - 2))
-    return jnp.mean(lengths, axis=frames), jnp.mean(angles, axis=frames)
+    return np.mean(lengths, axis=frames), np.mean(angles, axis=frames)

@@ -145,9 +145,10 @@ def load_overrides(source: str | Path | Mapping, segments) -> dict[str, SegmentO
     """Per-segment overrides from a TOML file (path) or the same structure already parsed: a
     ``segments`` table holding one table per segment (see the module docstring).
 
-    `segments`: the model's segment names. Raises `AnthropometryError` for an unknown segment or
-    key, or a value out of range (positive numbers; `com` a fraction in [0, 1]; `inertia` one or
-    three positive numbers)."""
+    `segments`: the model's segment names. Raises `AnthropometryError` for a file that is not
+    UTF-8 TOML, an unknown segment or key, or a value out of range (finite positive numbers no
+    larger than a whole subject's: length ≤ 2.5 m, mass ≤ 300 kg, inertia ≤ 300 kg × (2.5 m)²;
+    `com` a fraction in [0, 1]; `inertia` one or three numbers)."""
     if isinstance(source, Mapping):
         data, where = source, "overrides"
     else:
@@ -155,10 +156,16 @@ def load_overrides(source: str | Path | Mapping, segments) -> dict[str, SegmentO
         if not path.is_file():
             raise AnthropometryError(f"segment overrides file {str(path)!r} does not exist")
         where = str(path)
+        raw = path.read_bytes()
         try:
-            data = tomllib.loads(path.read_text())
+            data = tomllib.loads(raw.decode("utf-8"))
+        except UnicodeDecodeError as e:
+            line = raw[: e.start].count(b"\n") + 1
+            raise AnthropometryError(f"{where}: not valid TOML (line {line} is not UTF-8 text: {e.reason})") from None
         except tomllib.TOMLDecodeError as e:
             raise AnthropometryError(f"{where}: not valid TOML ({e})") from None
+        except RecursionError:
+            raise AnthropometryError(f"{where}: not valid TOML (arrays or tables nested too deeply)") from None
     if set(data) != {"segments"} or not isinstance(data["segments"], Mapping):
         raise AnthropometryError(
             f"{where}: expected only [segments.<name>] tables (e.g. [segments.thigh_r]), got top-level "
@@ -179,14 +186,14 @@ def load_overrides(source: str | Path | Mapping, segments) -> dict[str, SegmentO
         values = {}
         for key, v in table.items():
             if key == "inertia":
-                if _positive(v):
+                if _positive(v, key):
                     values[key] = float(v)
                     continue
-                ok = isinstance(v, list) and len(v) == 3 and all(_positive(x) for x in v)
+                ok = isinstance(v, list) and len(v) == 3 and all(_positive(x, key) for x in v)
                 if not ok:
                     raise AnthropometryError(
                         f"{where}: [{seg}] inertia must be one positive number (about the medio-lateral "
-                        f"axis) or three (kg m²), got {v!r}"
+                        f"axis) or three (kg m², each at most {_LARGEST[key]:g}), got {v!r}"
                     )
                 values[key] = tuple(float(x) for x in v)
             elif key == "com":
@@ -197,12 +204,20 @@ def load_overrides(source: str | Path | Mapping, segments) -> dict[str, SegmentO
                     )
                 values[key] = float(v)
             else:
-                if not _positive(v):
-                    raise AnthropometryError(f"{where}: [{seg}] {key} must be a positive number, got {v!r}")
+                if not _positive(v, key):
+                    unit = "m" if key == "length" else "kg"
+                    raise AnthropometryError(
+                        f"{where}: [{seg}] {key} must be a positive number of {unit}, at most {_LARGEST[key]:g} "
+                        f"(a whole subject's), got {v!r}"
+                    )
                 values[key] = float(v)
         out[seg] = SegmentOverride(**values)
     return out
 
 
-def _positive(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+#: The largest override of each kind: a whole subject's length, mass and moment of inertia.
+_LARGEST = {"length": HEIGHT_RANGE[1], "mass": MASS_RANGE[1], "inertia": MASS_RANGE[1] * HEIGHT_RANGE[1] ** 2}
+
+
+def _positive(x, key: str) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and 0 < x <= _LARGEST[key]

@@ -5,7 +5,7 @@ universal joints, 38 rotation drivers + the 6 base DOF of the pelvis (body 7) = 
 wb = whole_body(height=1.70, mass=70.0)            # or segments_toml="subject.toml"
 wb.topology, wb.inertia, wb.X0                     # Topology, BodyInertia, standing pose
 model = wb.model                                   # Model with the reference pose's constants
-angles = wb.anatomical(gaitjax.kinematics.driver_values(model, q))   # OpenSim-style degrees
+angles = wb.anatomical(gaitjax.kinematics.driver_histories(model, q))   # (T, 44) OpenSim-style degrees
 ```
 
 Lab axes: x forward, y up, z right (OpenSim's). Bodies are declared in the paper's numbering
@@ -114,7 +114,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..dynamics.inertia import BodyInertia
-from ..kinematics.constraints import base_frame, driver_values
+from ..kinematics import driver_histories
+from ..kinematics.constraints import base_frame
 from ..kinematics.measure import measured_coordinates, model_from_coordinates
 from ..model import Model, ModelBuilder, Topology
 from .anthropometry import (
@@ -454,7 +455,7 @@ class WholeBody:
     @cached_property
     def model(self) -> Model:
         """The `Model` whose lengths and angles are those of the reference pose."""
-        return model_from_coordinates(self.topology, jnp.asarray(self.X0))
+        return model_from_coordinates(self.topology, self.X0)
 
     def points(self) -> dict[str, np.ndarray]:
         """The reference pose's points, name → `(3,)`."""
@@ -480,21 +481,20 @@ def whole_body(
     overrides = {} if segments_toml is None else load_overrides(segments_toml, SEGMENTS)
     topo = whole_body_topology()
     P = standing_points(height, overrides)
-    P0 = jnp.asarray([[P[n] for n in topo.point_names]])
-    X0 = np.asarray(measured_coordinates(topo, P0, jnp.zeros(1))[0][0])
+    P0 = np.asarray([[P[n] for n in topo.point_names]], dtype=np.float64)
+    X0 = measured_coordinates(topo, P0, np.zeros(1))[0][0]
     bodies, segments = _segment_inertia(P, height, mass, overrides)
     mass_b, com_b, inertia_b = [], [], []
     for body in topo.bodies:
         m, c, inertia = bodies[body.name]
         b1 = X0[body.points[1]] - X0[body.points[0]]
         b2 = X0[body.points[2]] - X0[body.points[0]] if body.kind == "3p1v" else X0[body.vector]
-        R = np.asarray(base_frame(jnp.asarray(b1), jnp.asarray(b2)))
+        R = base_frame(b1, b2)
         mass_b.append(m)
         com_b.append(R.T @ (c - X0[body.points[0]]))
         inertia_b.append(R.T @ inertia @ R)
     inertia = BodyInertia(jnp.asarray(mass_b), jnp.asarray(np.stack(com_b)), jnp.asarray(np.stack(inertia_b)))
-    model = model_from_coordinates(topo, jnp.asarray(X0))
-    raw = np.asarray(driver_values(model, jnp.asarray(X0).reshape(-1)))
+    raw = driver_histories(model_from_coordinates(topo, X0), X0.reshape(1, -1))[0]
     kinds = np.array([d.kind for d in topo.drivers])
     offsets = np.where(kinds == "position", 0.0, raw)
     return WholeBody(topo, inertia, X0, offsets, segments, float(height), float(mass))

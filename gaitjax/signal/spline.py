@@ -15,9 +15,11 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+import scipy.interpolate
 from jax import lax
 
-__all__ = ["CubicSpline", "fit_spline"]
+__all__ = ["CubicSpline", "fit_spline", "interpolate"]
 
 
 @jax.tree_util.register_dataclass
@@ -103,3 +105,16 @@ def fit_spline(t: jax.Array, y: jax.Array) -> CubicSpline:
     c3 = (s[:-1] + s[1:] - 2.0 * m) / h[:, None] ** 2
     coefficients = jnp.stack([c0, c1, c2, c3]).reshape((4, n - 1) + channels)
     return CubicSpline(knots=t, coefficients=coefficients)
+
+
+def interpolate(t, y) -> tuple[CubicSpline, np.ndarray, np.ndarray]:
+    """The not-a-knot spline of `fit_spline`, fitted in NumPy by SciPy (no tracing, any number
+    of samples), with its first and second derivatives at the knots.
+
+    **Returns:** ``(spline, ẏ(t), ÿ(t))``; the spline's arrays are NumPy arrays."""
+    t = np.asarray(t, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if t.shape[0] < 4:
+        raise ValueError(f"a not-a-knot cubic spline needs at least 4 samples, got {t.shape[0]}")
+    s = scipy.interpolate.CubicSpline(t, y, axis=0, bc_type="not-a-knot")
+    return CubicSpline(knots=t, coefficients=np.ascontiguousarray(s.c[::-1])), s(t, 1), s(t, 2)
