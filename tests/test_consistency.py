@@ -13,7 +13,6 @@ from jax.tree_util import Partial
 import gaitjax
 from gaitjax import MissingDataError, ModelBuilder, ModelError, ProjectionError
 from gaitjax.kinematics import gamma, measured_coordinates, nu, phi, phi_q, solve_frame
-from gaitjax.kinematics.consistency import _consistency
 from gaitjax.testing.models import smooth_motion
 
 @partial(jax.jit, static_argnames="method")
@@ -74,14 +73,6 @@ def test_vmapped_trial_equals_a_per_frame_loop(walk_solution, noisy_walk, body33
         one = frame(model, sol.motion, X[k].reshape(-1), t[k], method="tree", tol=1e-12, max_iter=20)
         for a, b in ((one.q, sol.q[k]), (one.qd, sol.qd[k]), (one.qdd, sol.qdd[k])):
             np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * max(1.0, float(np.max(np.abs(b)))))
-
-
-def test_a_second_trial_of_the_same_length_reuses_the_compiled_program(walk_solution, noisy_walk, body33):
-    model, _ = walk_solution
-    t, X, _ = noisy_walk
-    before = _consistency._cache_size()
-    gaitjax.consistent_kinematics(model, as_data(body33, X, noise=0.004, seed=9), t + 3.0)
-    assert _consistency._cache_size() == before
 
 
 @pytest.mark.parametrize("tree_name", ["pendulum", "body33"])

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import jax
+import numpy as np
 
 __all__ = ["BodyInertia"]
 
@@ -24,6 +25,11 @@ class BodyInertia:
     mass: jax.Array
     com: jax.Array
     inertia: jax.Array
+
+
+    def numpy(self) -> BodyInertia:
+        """The same parameters as float64 NumPy arrays (the entry points' inputs)."""
+        return BodyInertia(*(np.asarray(getattr(self, k), dtype=np.float64) for k in ("mass", "com", "inertia")))
 
 
 jax.tree_util.register_dataclass(BodyInertia, data_fields=["mass", "com", "inertia"], meta_fields=[])

@@ -356,10 +356,10 @@ def inverse_dynamics(
                          "this model has closed loops or redundant constraints: use 'dense'")
     if method == "auto":
         method = "tree" if tree_ok else "dense"
-    g = jnp.asarray(gravity, dtype=jnp.float64)
+    g = np.asarray(gravity, dtype=np.float64)
     if g.shape != (3,):
         raise ValueError(f"gravity must be a 3-vector, got shape {g.shape}")
-    inertia = BodyInertia(*(jnp.asarray(getattr(inertia, k), jnp.float64) for k in ("mass", "com", "inertia")))
+    inertia = inertia.numpy()
     frames = (kinematics.q, kinematics.qd, kinematics.qdd, replace(loads, names=()))
     out = _PROGRAM((model, inertia, g), frames, method=method)
     return _result(model.topology, method, np.asarray(kinematics.t), *out)

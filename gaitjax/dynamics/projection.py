@@ -129,7 +129,7 @@ def mass_orthogonal_kinematics(model: Model, inertia: BodyInertia, positions, re
             raise ValueError(f"{name} has NaN or infinite values at frames {frame_ranges(bad)}; fill or trim them")
     if hasattr(reference, "t") and not np.allclose(np.asarray(reference.t), t, rtol=0.0, atol=1e-9):
         raise ValueError("positions and reference are at different times; resample one to the other's")
-    inertia = BodyInertia(*(jnp.asarray(getattr(inertia, k), jnp.float64) for k in ("mass", "com", "inertia")))
+    inertia = inertia.numpy()
     qd, qdd = _PROGRAM((model, inertia), (q, qd_ref, qdd_ref, t), method=resolve_method(topo, method))
     bad = np.nonzero(~(np.isfinite(np.asarray(qd)).all(axis=1) & np.isfinite(np.asarray(qdd)).all(axis=1)))[0]
     if bad.size:

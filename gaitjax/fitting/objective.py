@@ -268,7 +268,7 @@ def fit_problem(
     if dynamic and inertia is None:
         raise ValueError(f"fitting {sorted(dynamic)} needs the inertia table: pass inertia=")
     if inertia is not None:
-        inertia = BodyInertia(*(jnp.asarray(getattr(inertia, k), jnp.float64) for k in ("mass", "com", "inertia")))
+        inertia = inertia.numpy()
         if inertia.mass.shape != (len(topo.bodies),):
             raise ValueError(f"inertia is for {inertia.mass.shape[0]} bodies, the model has {len(topo.bodies)}")
     if derivatives not in ("drivers", "mass-orthogonal"):

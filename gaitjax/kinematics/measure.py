@@ -198,4 +198,4 @@ def check_vectors(topology: Topology, flags: np.ndarray) -> None:
 def model_from_coordinates(topology: Topology, X) -> Model:
     """`Model` whose lengths and angles are those of `X` `(…, P+V, 3)`, averaged over frames."""
     lengths, angles = geometry_constants(topology, X)
-    return Model(topology, jnp.asarray(lengths), jnp.asarray(angles))
+    return Model(topology, lengths, angles)

@@ -166,7 +166,7 @@ def load_overrides(source: str | Path | Mapping, segments) -> dict[str, SegmentO
             raise AnthropometryError(f"{where}: not valid TOML ({e})") from None
         except RecursionError:
             raise AnthropometryError(f"{where}: not valid TOML (arrays or tables nested too deeply)") from None
-    if set(data) != {"segments"} or not isinstance(data["segments"], Mapping):
+    if set(data) != {"segments"} or not isinstance(data["segments"], Mapping) or not data["segments"]:
         raise AnthropometryError(
             f"{where}: expected only [segments.<name>] tables (e.g. [segments.thigh_r]), got top-level "
             f"keys {sorted(data)}"
@@ -179,9 +179,11 @@ def load_overrides(source: str | Path | Mapping, segments) -> dict[str, SegmentO
         if not isinstance(table, Mapping):
             raise AnthropometryError(f"{where}: [{seg}] must be a table of length/mass/com/inertia")
         bad = set(table) - {"length", "mass", "com", "inertia"}
-        if bad:
+        if bad or not table:
             raise AnthropometryError(
                 f"{where}: [{seg}] has unknown keys {sorted(bad)}; allowed: length, mass, com, inertia"
+                if bad
+                else f"{where}: [{seg}] is empty; give its length, mass, com or inertia, or leave it out"
             )
         values = {}
         for key, v in table.items():

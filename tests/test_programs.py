@@ -1,0 +1,175 @@
+"""Compiled programs depend on the model's structure only: another subject, trial length, data,
+loads or variant compiles nothing; a new process loads them from the on-disk cache; a corrupt,
+stale or unwritable cache costs a compile and a warning, never a wrong answer or a crash."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import numpy as np
+import pytest
+from conftest import as_data, exact_trial
+
+import gaitjax
+from gaitjax import programs
+from gaitjax.dynamics import Load, inverse_dynamics, make_loads, mass_orthogonal_kinematics
+from gaitjax.testing.models import humanoid, smooth_motion
+from gaitjax.testing.oracle import random_inertia
+
+
+class CompileCounter:
+    """Counts XLA backend compilations (JAX's monitoring events) while active."""
+
+    EVENT = "/jax/core/compile/backend_compile_duration"
+
+    def __init__(self):
+        self.count, self.active = 0, False
+        jax.monitoring.register_event_duration_secs_listener(self._listen)
+
+    def _listen(self, event, duration, **kwargs):
+        if self.active and event == self.EVENT:
+            self.count += 1
+
+    def __enter__(self):
+        self.count, self.active = 0, True
+        return self
+
+    def __exit__(self, *exc):
+        self.active = False
+
+
+@pytest.fixture(scope="module")
+def counter():
+    return CompileCounter()
+
+
+def _subject_trial(tree, scale, frames, seed):
+    """Points of `tree`'s motion scaled by `scale` (another subject's lengths), `frames` long,
+    with 3 mm noise, and a random load on the right hand."""
+    t = np.arange(frames) / 100.0
+    X = np.array(exact_trial(tree, smooth_motion(tree, seed=seed), t))
+    X[:, : tree.topology.n_points] *= scale
+    data = as_data(tree, X, noise=0.003, seed=seed, vectors=False)
+    rng = np.random.default_rng(seed)
+    hand = data["hand_r"]
+    loads = make_loads(tree.topology, {"push": Load("hand_r", rng.normal(size=(frames, 3)) * 30, hand,
+                                                    rng.normal(size=(frames, 3)))})  # fmt: skip
+    return t, data, loads
+
+
+def _analyse(topology, data, t, loads, inertia_seed):
+    model = gaitjax.calibrate(topology, data, t)
+    inertia = random_inertia(topology, seed=inertia_seed)
+    drivers = gaitjax.consistent_kinematics(model, data, t)
+    measured = gaitjax.spline_kinematics(topology, data, t)
+    consistent = mass_orthogonal_kinematics(model, inertia, drivers, measured)
+    return model, [inverse_dynamics(model, inertia, k, loads) for k in (consistent, drivers, measured)]
+
+
+def test_another_subject_length_data_and_loads_compile_nothing(body33, counter):
+    """The 33-body model: a second trial of another subject (lengths ×1.08, other inertia),
+    another length (77 vs 50 frames), other noise and loads, compiles no XLA program at all —
+    and its answers are still right (the projection converged onto the new lengths)."""
+    topo = body33.topology
+    t, data, loads = _subject_trial(body33, 1.0, 50, seed=1)
+    _analyse(topo, data, t, loads, inertia_seed=1)
+    before = programs.stats()
+    t2, data2, loads2 = _subject_trial(body33, 1.08, 77, seed=2)
+    with counter:
+        model, results = _analyse(topo, data2, t2, loads2, inertia_seed=2)
+    after = programs.stats()
+    assert counter.count == 0
+    assert after["compiled"] == before["compiled"] and after["loaded"] == before["loaded"]
+    assert after["reused"] > before["reused"]
+    assert all(r.moment.shape == (77, topo.n_dof) for r in results)
+    np.testing.assert_allclose(model.lengths, 1.08 * np.asarray(body33.model.lengths), rtol=0, atol=2e-3)
+    assert all(float(np.max(np.abs(r.residual))) < 1e-6 for r in results)
+
+
+_SCRIPT = textwrap.dedent(
+    """
+    import json, sys
+    import jax, numpy as np
+    import gaitjax
+    from gaitjax import programs
+    from gaitjax.dynamics import inverse_dynamics
+    from gaitjax.testing.models import double_pendulum, smooth_motion
+    from gaitjax.testing.oracle import random_inertia
+    compiles = []
+    jax.monitoring.register_event_duration_secs_listener(
+        lambda e, d, **k: compiles.append(e) if e == "/jax/core/compile/backend_compile_duration" else None)
+    tree = double_pendulum()
+    t = np.linspace(0.0, 1.0, 40)
+    X = np.asarray(jax.vmap(lambda s: tree.pose(smooth_motion(tree, seed=4)(s)))(t))
+    data = {n: X[:, i] for i, n in enumerate(tree.topology.point_names)}
+    inertia = random_inertia(tree.topology, seed=3)
+    compiles.clear()
+    model = gaitjax.calibrate(tree.topology, data, t)
+    sol = gaitjax.consistent_kinematics(model, data, t)
+    res = inverse_dynamics(model, inertia, sol)
+    print(json.dumps({"stats": programs.stats(), "compiles": len(compiles),
+                      "moment": np.asarray(res.moment).tolist()}))
+    """
+)
+
+
+def _run(env) -> dict:
+    out = subprocess.run([sys.executable, "-c", _SCRIPT], env=os.environ | env, capture_output=True, text=True,
+                         timeout=600)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1]) | {"stderr": out.stderr}
+
+
+@pytest.mark.slow
+def test_a_second_process_loads_every_program_and_compiles_nothing(tmp_path):
+    env = {"GAITJAX_CACHE_DIR": str(tmp_path / "cache")}
+    first, second = _run(env), _run(env)
+    assert first["stats"]["compiled"] >= 3 and first["stats"]["loaded"] == 0
+    assert second["stats"]["compiled"] == 0 and second["stats"]["loaded"] == first["stats"]["compiled"]
+    assert second["compiles"] == 0
+    np.testing.assert_array_equal(second["moment"], first["moment"])
+    # A corrupt cache (every entry overwritten or truncated) is reported and rebuilt, with the same answer.
+    entries = sorted((tmp_path / "cache" / "programs").iterdir())
+    for k, path in enumerate(entries):
+        blob = path.read_bytes()
+        path.write_bytes(blob[: len(blob) // 2] if k % 2 else b"garbage")
+    third = _run(env)
+    assert "ignoring the unreadable program cache entry" in third["stderr"]
+    assert third["stats"]["compiled"] == len(entries)
+    np.testing.assert_array_equal(third["moment"], first["moment"])
+
+
+@pytest.mark.slow
+def test_an_unwritable_cache_warns_and_the_run_is_normal(tmp_path):
+    blocker = tmp_path / "not-a-directory"
+    blocker.write_text("")
+    run = _run({"GAITJAX_CACHE_DIR": str(blocker / "cache")})
+    assert "cannot write the program cache" in run["stderr"]
+    off = _run({"GAITJAX_CACHE": "off", "GAITJAX_CACHE_DIR": str(tmp_path / "unused")})
+    assert not (tmp_path / "unused").exists()
+    np.testing.assert_array_equal(run["moment"], off["moment"])
+
+
+def test_entries_of_another_version_are_not_found(tmp_path, monkeypatch):
+    """The entry's name digests gaitjax's source and JAX's version: a change of either makes
+    another name, so an old entry is never loaded for new code."""
+    monkeypatch.setenv("GAITJAX_CACHE_DIR", str(tmp_path))
+    program = programs.FrameProgram("probe", lambda c, f: (c * f,))
+    program(np.ones(3), np.ones((5, 3)))
+    monkeypatch.setattr(programs, "_ENVIRONMENT", "another gaitjax or JAX")
+    program.executables.clear()
+    program(np.ones(3), np.ones((5, 3)))
+    assert len(list((tmp_path / "programs").iterdir())) == 2
+
+
+def test_structure_digest_is_stable_and_tells_topologies_apart(body33, pendulum):
+    a = programs.structure_digest(body33.model)
+    assert a == programs.structure_digest(humanoid().model)
+    assert a != programs.structure_digest(pendulum.model)
+    script = "import gaitjax; from gaitjax.testing.models import humanoid; " \
+             "print(gaitjax.programs.structure_digest(humanoid().model))"  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert out.stdout.strip() == a
