@@ -352,7 +352,8 @@ def _plate_array(params, name: str, source: str, shape: tuple) -> np.ndarray:
     try:
         a = np.asarray([] if value is None else value, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ForcePlateError(f"{source}: FORCE_PLATFORM:{name} holds text, not numbers; the file is damaged.") from None
+        why = f"{source}: FORCE_PLATFORM:{name} holds text, not numbers; the file is damaged."
+        raise ForcePlateError(why) from None
     lead = all(m is None or s == m for s, m in zip(a.shape[:-1], shape[:-1], strict=False))
     if a.ndim != len(shape) or not lead or a.shape[-1] < shape[-1]:
         said = "is missing" if value is None else f"has shape {a.shape}"

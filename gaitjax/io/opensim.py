@@ -69,7 +69,7 @@ def read_sto(path) -> Table:
         raise DataFileError(f"{source}: no data rows after the column names (line {end + 2}).")
     h = dict(header)
     for key, n in (("nRows", len(body)), ("nColumns", len(names))):
-        if key in h and not (h[key].isdigit() and int(h[key]) == n):
+        if key in h and not (h[key].isdecimal() and int(h[key]) == n):
             raise DataFileError(f"{source}: header says {key}={h[key]} but the file has {n}.")
     if h.get("inDegrees", "no").lower() not in ("yes", "no"):
         raise DataFileError(f"{source}: header says inDegrees={h['inDegrees']}; use yes or no.")

@@ -41,9 +41,9 @@ _HEAD = re.compile(r"^\s*(?P<name>.*?)\s*(\[(?P<unit>[^\]]*)\])?\s*$")
 def read_csv(path) -> Table:
     """Read a CSV table with `name [unit]` headers.
 
-    Refused with a `DataFileError` naming the file and the line: an empty file, a first line that
-    holds numbers or empty or repeated names instead of the columns' names, rows of another width
-    or not numeric, infinite values."""
+    Refused with a `DataFileError` naming the file and the line: a file without data rows, a
+    first line that holds numbers or empty or repeated names instead of the columns' names, rows
+    of another width or not numeric, infinite values."""
     source = os.fspath(path)
     reader = csv.reader(io.StringIO(read_text(source), newline=""))
     rows, at = [], []  # at: the line each row ends on
@@ -119,7 +119,10 @@ def write_csv(path, table: Table) -> None:
 
 def read_csv_markers(path, *, units: str | None = None, up: str = "+y") -> MarkerTrial:
     """Markers from a CSV with a `time [s]` column and `<name>_x`, `_y`, `_z` columns in one
-    length unit (`[mm]`, `[m]`, `[cm]`; `units=` only when the header gives none)."""
+    length unit (`[mm]`, `[m]`, `[cm]`; `units=` only when the header gives none). Besides
+    `read_csv`'s refusals, a `DataFileError` names the file for: a time column that is missing,
+    not in seconds or not uniformly increasing; missing or mixed units; a marker with only some
+    coordinates; coordinates infinite or beyond a kilometre."""
     table = read_csv(path)
     source = table.source
     if "time" not in table.names or table.units[table.names.index("time")] not in (None, "s"):
@@ -162,7 +165,10 @@ def read_csv_reactions(path, *, up: str = "+y", threshold: float = 20.0) -> list
     """Ground reactions from a CSV as `GroundReactions.to_table` writes it: a `time [s]` column
     and, per plate or foot `<name>`, `<name>_force_x..z [N]`, `<name>_cop_x..z [m]` (empty or
     NaN outside contact) and `<name>_free_moment_x..z [N.m]`. The floor is at the lowest centre
-    of pressure along `up`; frames below `threshold` N of vertical force are out of contact."""
+    of pressure along `up`; frames below `threshold` N of vertical force are out of contact.
+    Besides `read_csv_markers`' time and unit refusals: a force that is NaN, values infinite or
+    absurd (beyond 10⁶ N, 10⁶ N·m, 1 km), a force reaching `threshold` without a centre of
+    pressure."""
     table = read_csv(path)
     source = table.source
     if "time" not in table.names or table.units[table.names.index("time")] not in (None, "s"):

@@ -63,7 +63,8 @@ def read_text(source: str) -> str:
         return raw.decode("utf-8")
     except UnicodeDecodeError as e:
         line = raw[: e.start].count(b"\n") + 1
-        raise DataFileError(f"{source}: line {line} is not UTF-8 text ({e.reason} at byte {e.start}); is it a text file?") from None
+        why = f"line {line} is not UTF-8 text ({e.reason} at byte {e.start}); is it a text file?"
+        raise DataFileError(f"{source}: {why}") from None
 
 
 def check_rate(rate, source: str, what: str) -> float:
@@ -97,9 +98,10 @@ def check_values(values, names, source: str, *, what: str, limit: float, unit: s
         shown = flat[rows[0], c][bad[rows[0], c]][0]
         at = np.arange(1, v.shape[0] + 1) if numbers is None else np.asarray(numbers)
         span = f"{row} {at[rows[0]]}" + (f"–{at[rows[-1]]} ({rows.size} {row}s)" if rows.size > 1 else "")
+        value = f"{shown:g} {unit}".strip()
         bound = f" within ±{limit:g} {unit}" if math.isfinite(limit) else ""
         raise DataFileError(
-            f"{source}: {what} {names[c]} is {shown:g}{' ' + unit if unit else ''} at {span}; values must be finite{bound}"
+            f"{source}: {what} {names[c]} is {value} at {span}; values must be finite{bound}"
             f"{'' if nan else ', not NaN'}. Check the file's units and scale"
             f"{', and leave missing samples empty' if nan else ''}."
         )

@@ -274,7 +274,6 @@ def load_marker_map(source: str | Path | Mapping) -> MarkerMap:
     return MarkerMap(rules, vectors, aliases, data.get("name", ""), up, forward, where)
 
 
-
 def _toml(raw: bytes, where: str) -> dict:
     """A TOML document's tables; `MarkerMapError` naming `where` and the line otherwise."""
     try:
