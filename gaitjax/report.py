@@ -21,7 +21,7 @@ paths = write_outputs(result, "out/")
 - `moments.png` (per side: hip, knee, ankle and support moments of the four variants, the
   paper's Figs 10–13), `residuals.png` (base residuals), `constraints.png` (max|Φ|).
 
-matplotlib is imported only here, with the Agg backend.
+matplotlib is imported only here, and only its object-oriented `Figure` (never pyplot).
 """
 
 from __future__ import annotations
@@ -128,31 +128,35 @@ def write_outputs(result: Result, out, *, truth: dict[str, np.ndarray] | None = 
 
 
 def _plot_fit(fit, png: str) -> None:
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+    fig, ax = _figure(figsize=(6, 3.6))
     ax.semilogy(np.asarray(fit.report.history))
     ax.set_xlabel("step")
     ax.set_ylabel("objective")
     ax.set_title(f"fit of {', '.join(fit.free)}: {fit.report.status}", fontsize=9)
-    fig.tight_layout()
+    _save(fig, png)
+
+
+def _figure(rows: int = 1, cols: int = 1, *, figsize, **kwargs):
+    """A `matplotlib.figure.Figure` and its axes, outside pyplot (no GUI backend, no global
+    state), with fixed margins instead of a tight layout (which costs a draw per figure)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize)
+    axes = fig.subplots(rows, cols, **kwargs)
+    w, h = figsize
+    fig.subplots_adjust(left=0.75 / w, right=1 - 0.2 / w, bottom=0.55 / h, top=1 - 0.35 / h,
+                        wspace=0.3, hspace=0.35)  # fmt: skip
+    return fig, axes
+
+
+def _save(fig, png: str) -> None:
     fig.savefig(png, dpi=90)
-    plt.close(fig)
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _plot_moments(result: Result, png: str, truth) -> None:
     """The paper's Figs 10–13: hip, knee, ankle and support moments, consistent vs not."""
-    plt = _pyplot()
     sides = result.sides
-    fig, axes = plt.subplots(len(sides), 4, figsize=(15, 3.4 * len(sides)), sharex=True, squeeze=False)
+    fig, axes = _figure(len(sides), 4, figsize=(15, 3.4 * len(sides)), sharex=True, squeeze=False)
     for row, s in zip(axes, sides, strict=True):
         m = {v: result.joint_moments(v, s) for v in VARIANTS}
         for ax, joint in zip(row, ("hip", "knee", "ankle", "support"), strict=True):
@@ -166,14 +170,11 @@ def _plot_moments(result: Result, png: str, truth) -> None:
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")
     axes[0, 0].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(png, dpi=90)
-    plt.close(fig)
+    _save(fig, png)
 
 
 def _plot_residuals(result: Result, png: str) -> None:
-    plt = _pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.6), sharex=True)
+    fig, axes = _figure(1, 2, figsize=(11, 3.6), sharex=True)
     for v in VARIANTS:
         d = result.dynamics[v]
         axes[0].plot(result.t, np.linalg.norm(np.asarray(d.base_force), axis=1), _STYLES[v], label=_LABELS[v])
@@ -183,21 +184,16 @@ def _plot_residuals(result: Result, png: str) -> None:
     for ax in axes:
         ax.set_xlabel("time (s)")
     axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(png, dpi=90)
-    plt.close(fig)
+    _save(fig, png)
 
 
 def _plot_constraints(result: Result, png: str) -> None:
-    plt = _pyplot()
     k = result.kinematics
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+    fig, ax = _figure(figsize=(7, 3.6))
     tiny = 1e-18  # an exactly satisfied Φ is drawn at the floor of the log axis
     ax.semilogy(result.t, np.maximum(np.asarray(k.phi_initial), tiny), label="measured (before projection)")
     ax.semilogy(result.t, np.maximum(np.asarray(k.phi_max), tiny), label="consistent (after projection)")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("max |Φ|")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(png, dpi=90)
-    plt.close(fig)
+    _save(fig, png)
