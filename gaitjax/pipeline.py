@@ -58,9 +58,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import fitting
-from .dynamics import BodyInertia, Load, inverse_dynamics, make_loads, mass_orthogonal_kinematics, support_moment
+from .dynamics import BodyInertia, Load, inverse, inverse_dynamics, make_loads, mass_orthogonal_kinematics, projection
+from .dynamics import support_moment
 from .kinematics import (
     Kinematics,
+    consistency,
     KinematicsSolution,
     calibrate,
     consistent_kinematics,
@@ -71,6 +73,7 @@ from .io import GroundReactions, MarkerTrial, assign_plates, resample_reactions
 from .io.trial import axis_vector, lab_rotation
 from .kinematics import MissingDataError
 from .landmarks import MarkerMap, anatomical_points
+from .model import Model
 from .models import sagittal_leg, whole_body
 from .models.anthropometry import load_overrides
 from .models.whole_body import SEGMENTS as WB_SEGMENTS
@@ -265,6 +268,17 @@ def _spline_derivatives(kin: Kinematics) -> Kinematics:
     return Kinematics(kin.topology, kin.t, kin.q, qd, qdd)
 
 
+def _prepare_programs(topology, sides: str) -> None:
+    """Start loading or compiling every program of steps 2–3 in the background (they depend on
+    the model's structure only), so that they compile at once, and while the data are
+    conditioned."""
+    model, B, zero = Model.like(topology), len(topology.bodies), np.zeros((1, 3))
+    inertia = BodyInertia(np.ones(B), np.zeros((B, 3)), np.zeros((B, 3, 3)))
+    consistency.prepare_programs(model)
+    projection.prepare_programs(model, inertia)
+    inverse.prepare_programs(model, inertia, _ground_loads(topology, {s: (zero, zero) for s in sides}))
+
+
 def _kinematics_and_dynamics(topology, points, t, inertia_of, loads_of, timings, progress):
     """Steps 2–3 of the module docstring for every variant: calibrate, project, differentiate,
     then the multipliers. `inertia_of(model)` and `loads_of(model)` build what depends on the
@@ -331,6 +345,7 @@ def analyze_sagittal(
     fs = float(rate) if rate is not None else _rate(t)
     fs_plate = _rate(force_t)
     topology = sagittal_leg(side)
+    _prepare_programs(topology, side)
     names = topology.point_names
     raw = np.stack([np.asarray(points[n], dtype=np.float64) for n in names], axis=1)  # (T, P, 3)
 
@@ -471,6 +486,7 @@ def analyze_trial(
         progress("condition markers")
     start = time.perf_counter()
     topology = whole_body_topology() if model == "whole-body" else sagittal_leg(side)
+    _prepare_programs(topology, "rl" if model == "whole-body" else side)
     feet_points = [f"{n}_{s}" for s in "rl" for n in ("heel", "toe", "ankle")
                    if model == "whole-body" or n != "heel"]  # fmt: skip
     wanted = tuple(dict.fromkeys((*topology.point_names, *feet_points)))

@@ -35,7 +35,9 @@ import hashlib
 import json
 import os
 import platform
+import threading
 import warnings
+from concurrent.futures import Future, ThreadPoolExecutor
 from functools import lru_cache
 from pathlib import Path
 from typing import Callable
@@ -52,7 +54,14 @@ CHUNK = 128
 
 _FORMAT = b"gaitjax-program 1\n"
 _counts = {"compiled": 0, "loaded": 0, "reused": 0}
+_count_lock = threading.Lock()
 _warned: set[str] = set()
+_builders: ThreadPoolExecutor | None = None
+
+
+def _count(what: str) -> None:
+    with _count_lock:
+        _counts[what] += 1
 
 
 def cache_dir() -> Path | None:
@@ -67,7 +76,8 @@ def cache_dir() -> Path | None:
 
 def stats() -> dict[str, int]:
     """Programs of this process: ``compiled`` here, ``loaded`` from the cache, ``reused`` calls."""
-    return dict(_counts)
+    with _count_lock:
+        return dict(_counts)
 
 
 def clear_memory() -> None:
@@ -181,7 +191,7 @@ class FrameProgram:
         self.executables: dict = {}
         FrameProgram.instances.append(self)
 
-    def __call__(self, consts, frames, **options) -> tuple[np.ndarray, ...]:
+    def _flatten(self, consts, frames, options):
         c_leaves, c_tree = jax.tree_util.tree_flatten(consts)
         f_leaves, f_tree = jax.tree_util.tree_flatten(frames)
         c_leaves = [_canonical(x) for x in c_leaves]
@@ -191,12 +201,29 @@ class FrameProgram:
             raise ValueError(f"{self.name}: every per-frame array needs the same number of frames (≥ 1)")
         signature = (tuple((x.shape, x.dtype.str) for x in c_leaves),
                      tuple((x.shape[1:], x.dtype.str) for x in f_leaves))  # fmt: skip
-        key = (c_tree, f_tree, signature, tuple(sorted(options.items())))
+        build = (c_tree, f_tree, signature, options)
+        return c_leaves, f_leaves, T, (c_tree, f_tree, signature, tuple(sorted(options.items()))), build
+
+    def prepare(self, consts, frames, **options) -> None:
+        """Start building (loading or compiling) the executable for arguments like these in a
+        background thread, so that several programs compile at once; the call that needs it
+        waits for it. `frames` may hold a single frame."""
+        global _builders
+        *_, key, build = self._flatten(consts, frames, options)
+        if key not in self.executables:
+            if _builders is None:
+                _builders = ThreadPoolExecutor(max_workers=os.cpu_count() or 2, thread_name_prefix="gaitjax-build")
+            self.executables[key] = _builders.submit(self._build, *build)
+
+    def __call__(self, consts, frames, **options) -> tuple[np.ndarray, ...]:
+        c_leaves, f_leaves, T, key, build = self._flatten(consts, frames, options)
         run = self.executables.get(key)
         if run is None:
-            run = self.executables[key] = self._build(c_tree, f_tree, signature, options)
+            run = self.executables[key] = self._build(*build)
+        elif isinstance(run, Future):
+            run = self.executables[key] = run.result()
         else:
-            _counts["reused"] += 1
+            _count("reused")
         consts_dev = jax.device_put(c_leaves)
         pad = -T % self.chunk
         if pad:
@@ -223,10 +250,10 @@ class FrameProgram:
         if path is not None and path.exists():
             loaded = _load(path, len(args))
             if loaded is not None:
-                _counts["loaded"] += 1
+                _count("loaded")
                 return loaded
         compiled = jax.jit(chunk_fn).lower(*args).compile()
-        _counts["compiled"] += 1
+        _count("compiled")
         if path is not None:
             _store(path, compiled, len(args))
         return compiled

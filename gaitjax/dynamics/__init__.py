@@ -1,4 +1,4 @@
-"""Inverse dynamics in natural coordinates (Silva & Ambrósio 2002; METHOD.md §5–7).
+"""Inverse dynamics in natural coordinates (Silva & Ambrósio 2002; docs/method.md §5–7).
 
 Symbols as in the paper: ``M`` mass matrix, ``g`` applied generalized forces, ``Φ_q`` the
 constraint Jacobian, ``λ`` the multipliers; ``M q̈ + Φ_qᵀ λ = g``.

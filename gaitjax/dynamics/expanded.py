@@ -1,4 +1,4 @@
-"""The expanded system for reaction forces (paper §4.5; METHOD.md §7): the dense reference.
+"""The expanded system for reaction forces (paper §4.5; docs/method.md §7): the dense reference.
 
 Each body gets its own copies of its points and vector; every joint adds ``x_distal − x_proximal
 = 0`` for each slot it shares. The original rows keep their meaning, each on the copies of the

@@ -1,4 +1,4 @@
-"""Inverse dynamics in natural coordinates (METHOD.md §7): multipliers, net moments,
+"""Inverse dynamics in natural coordinates (docs/method.md §7): multipliers, net moments,
 intersegmental reactions and base residuals for every frame, in one jitted, vmapped call.
 
 ```python
@@ -50,8 +50,8 @@ from .loads import LoadError, Loads, load_wrench_y, no_loads
 from .mass import BASIS, body_kinds, body_mass, generalized_points, kinetic
 from .tree import layout
 
-__all__ = ["Column", "InverseDynamics", "InertiaError", "dynamics_frame", "inverse_dynamics", "support_moment",
-           "trial_dynamics"]
+__all__ = ["Column", "InverseDynamics", "InertiaError", "dynamics_frame", "inverse_dynamics", "prepare_programs",
+           "support_moment", "trial_dynamics"]
 
 
 
@@ -348,18 +348,35 @@ def inverse_dynamics(
     **Returns:** `InverseDynamics`.
     """
     loads = _check(model, inertia, kinematics, loads)
+    method, g = _resolve(model.topology, method), _gravity(gravity)
+    frames = (kinematics.q, kinematics.qd, kinematics.qdd, replace(loads, names=()))
+    out = _PROGRAM((model, inertia.numpy(), g), frames, method=method)
+    return _result(model.topology, method, np.asarray(kinematics.t), *out)
+
+
+def prepare_programs(model: Model, inertia: BodyInertia, loads: Loads | None = None, *, method: str = "auto") -> None:
+    """Start loading or compiling `inverse_dynamics`' program for models of `model`'s structure
+    and loads of `loads`' structure (bodies, local flags) in the background."""
+    n = model.topology.n_coordinates
+    loads = no_loads(1) if loads is None else loads
+    one = replace(loads, force=np.zeros((1, *loads.force.shape[1:])), point=np.zeros((1, *loads.point.shape[1:])),
+                  moment=np.zeros((1, *loads.moment.shape[1:])), names=())  # fmt: skip
+    frame = (np.zeros((1, n)), np.zeros((1, n)), np.zeros((1, n)), one)
+    _PROGRAM.prepare((model, inertia.numpy(), np.zeros(3)), frame, method=_resolve(model.topology, method))
+
+
+def _resolve(topology: Topology, method: str) -> str:
     if method not in ("auto", "tree", "dense"):
         raise ValueError(f"method must be 'auto', 'tree' or 'dense', got {method!r}")
-    tree_ok = layout(model.topology).blocks is not None
+    tree_ok = layout(topology).blocks is not None
     if method == "tree" and not tree_ok:
         raise ValueError("method='tree' needs an open tree with as many constraints as coordinates; "
                          "this model has closed loops or redundant constraints: use 'dense'")
-    if method == "auto":
-        method = "tree" if tree_ok else "dense"
+    return ("tree" if tree_ok else "dense") if method == "auto" else method
+
+
+def _gravity(gravity) -> np.ndarray:
     g = np.asarray(gravity, dtype=np.float64)
     if g.shape != (3,):
         raise ValueError(f"gravity must be a 3-vector, got shape {g.shape}")
-    inertia = inertia.numpy()
-    frames = (kinematics.q, kinematics.qd, kinematics.qdd, replace(loads, names=()))
-    out = _PROGRAM((model, inertia, g), frames, method=method)
-    return _result(model.topology, method, np.asarray(kinematics.t), *out)
+    return g

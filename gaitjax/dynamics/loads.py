@@ -1,4 +1,4 @@
-"""Applied loads and generalized forces (METHOD.md §6).
+"""Applied loads and generalized forces (docs/method.md §6).
 
 A load is a force ``F`` at a point (lab coordinates, e.g. a centre of pressure moving under the
 foot, or body-frame coordinates) plus a pure moment ``n`` (e.g. the free moment), given per

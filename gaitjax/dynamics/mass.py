@@ -1,4 +1,4 @@
-"""Mass of the bodies in natural coordinates (METHOD.md §5).
+"""Mass of the bodies in natural coordinates (docs/method.md §5).
 
 Every body is described by four *generalized points* ``y = [r_i, e₁, e₂, e₃]`` `(4, 3)`: its
 first point and three non-coplanar basis vectors, so that a body point with local coordinates
@@ -129,7 +129,7 @@ def _inverse_basis(G, sign):
 
 
 def body_mass(model: Model, inertia: BodyInertia, q: jax.Array) -> BodyMass:
-    """`BodyMass` of every body at configuration `q` (METHOD.md §5: ``a = X⁻¹ p_G``,
+    """`BodyMass` of every body at configuration `q` (docs/method.md §5: ``a = X⁻¹ p_G``,
     ``Z = X⁻¹ (m p_G p_Gᵀ + ½ tr(I_G) I₃ − I_G) X⁻ᵀ``)."""
     topo = model.topology
     Xz = jax.lax.stop_gradient(_slots(q))

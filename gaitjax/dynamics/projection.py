@@ -45,7 +45,7 @@ from .inertia import BodyInertia
 from .inverse import _zero_theta_motion
 from .mass import body_mass_matrices, mass_matrix
 
-__all__ = ["mass_orthogonal_kinematics", "projection_frame"]
+__all__ = ["mass_orthogonal_kinematics", "prepare_programs", "projection_frame"]
 
 
 def _dense_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
@@ -101,6 +101,14 @@ def projection_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t, 
 
 _PROGRAM = FrameProgram("mass_orthogonal_kinematics",
                         lambda consts, f, method: projection_frame(*consts, *f, method=method))  # fmt: skip
+
+
+def prepare_programs(model: Model, inertia: BodyInertia, *, method: str = "auto") -> None:
+    """Start loading or compiling `mass_orthogonal_kinematics`' program for models of `model`'s
+    structure in the background."""
+    n = model.topology.n_coordinates
+    frame = (np.zeros((1, n)), np.zeros((1, n)), np.zeros((1, n)), np.zeros(1))
+    _PROGRAM.prepare((model, inertia.numpy()), frame, method=resolve_method(model.topology, method))
 
 
 def mass_orthogonal_kinematics(model: Model, inertia: BodyInertia, positions, reference, *,

@@ -44,6 +44,7 @@ __all__ = [
     "check_model",
     "consistent_kinematics",
     "driver_histories",
+    "prepare_programs",
     "spline_kinematics",
 ]
 
@@ -196,6 +197,17 @@ def _projection_frame(model: Model, frame, *, method: str, tol: float, max_iter:
 
 
 _PROJECTION = FrameProgram("consistent_kinematics", _projection_frame)
+
+
+def prepare_programs(model: Model, *, method: str = "auto", tol: float = 1e-12, max_iter: int = 20) -> None:
+    """Start loading or compiling, in the background, the programs of `calibrate` and
+    `consistent_kinematics` (with these options) for models of `model`'s structure."""
+    topo = model.topology
+    n, d = topo.n_coordinates, topo.n_dof
+    _DRIVERS.prepare(model, np.zeros((1, n)))
+    _JACOBIAN.prepare(model, np.zeros((1, topo.n_slots, 3)))
+    frame = (np.zeros((1, n)), np.zeros(1), np.zeros((1, d)), np.zeros((1, d)), np.zeros((1, d)))
+    _PROJECTION.prepare(model, frame, method=resolve_method(topo, method), tol=tol, max_iter=max_iter)
 
 
 def driver_motion(model: Model, q_measured: np.ndarray, t: np.ndarray):

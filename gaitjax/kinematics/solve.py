@@ -1,5 +1,5 @@
 """Per-frame solvers: least-squares Newton–Raphson projection onto ``Φ = 0`` and the velocity
-and acceleration equations ``Φ_q q̇ = ν``, ``Φ_q q̈ = γ`` (METHOD.md §3–4).
+and acceleration equations ``Φ_q q̇ = ν``, ``Φ_q q̈ = γ`` (docs/method.md §3–4).
 
 Two interchangeable paths:
 - ``dense``: the reference. ``Φ_q`` by `jax.jacfwd`, Gauss–Newton steps by SVD least squares

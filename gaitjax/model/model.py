@@ -29,6 +29,11 @@ class Model:
     lengths: jax.Array
     angles: jax.Array
 
+    @staticmethod
+    def like(topology: Topology) -> Model:
+        """A model of `topology` with zero constants: its structure only (to prepare programs)."""
+        return Model(topology, np.zeros(len(topology.segments)), np.zeros(len(topology.angle_pairs)))
+
 
 jax.tree_util.register_dataclass(Model, data_fields=["lengths", "angles"], meta_fields=["topology"])
 
