@@ -14,6 +14,11 @@ Stages (each a function returning a JSON-able dict):
 - `stage_opensim`: OpenSim's InverseKinematicsTool and InverseDynamicsTool on the bundled
   subject01 walking trial, given a Gait2354 ``.osim`` model.
 - `stage_bundled_trial`: the bundled walking trial through `gaitjax.pipeline.analyze_trial`.
+- `stage_startup`: what a user waits for — `gaitjax analyze --example walking` as a new process
+  with an empty program cache (the first run after installing), as new processes with the cache
+  it left (every later run), and repeated inside one process (the same-run baseline).
+
+The timing stages run with ``GAITJAX_CACHE=off``, so that their first calls compile.
 """
 
 from __future__ import annotations
@@ -33,11 +38,11 @@ import numpy as np
 
 from .timing import CompileEvents, Stats, peak_rss_mb, repeat, timed
 
-NO_FUSION = "--xla_cpu_use_fusion_emitters=false"
-FLAG_SETS = {"default": "", "no-fusion": NO_FUSION}
+FLAG_SETS = {"default": "", "fusion-on": "--xla_cpu_use_fusion_emitters=true"}  # gaitjax's default turns them off
 SUBJECT = ("gaitjax.examples", "data", "opensim_subject01")
 OPENSIM_MASS, ASSUMED_HEIGHT = 72.6, 1.80  # kg (stated by the data set); m (assumed: not stated)
-TARGETS = {"speedup": 10.0, "compile_s": 5.0, "peak_mb_10k": 2048.0}
+TARGETS = {"speedup": 10.0, "compile_s": 5.0, "peak_mb_10k": 2048.0, "consistency_us": 100.0,
+           "mass_orthogonal_us": 100.0, "dynamics_us": 20.0, "first_run_s": 20.0, "second_run_s": 3.0}
 
 
 # ------------------------------------------------------------------------------------- stages
@@ -62,23 +67,22 @@ def _synthetic_trial(frames: int):
     return tree, theta, t, points, loads, (force, hand, moment)
 
 
-def _program(jitted, *args) -> dict:
-    """Size and XLA's flop estimate of an already compiled program (the cache answers: pass the
-    arguments exactly as the public function does)."""
-    compiled = jitted.lower(*args).compile()
+def _program(name: str) -> dict:
+    """Size and XLA's flop estimate of the compiled chunk program of stage `name` (one chunk
+    of `gaitjax.programs.CHUNK` frames)."""
+    from gaitjax.programs import CHUNK, FrameProgram
+
+    compiled = FrameProgram.named(name).compiled()[-1]
     cost = compiled.cost_analysis() or {}
-    return {"hlo_chars": len(compiled.as_text()), "flops": float(cost.get("flops", float("nan")))}
+    return {"hlo_chars": len(compiled.as_text()), "flops_per_frame": float(cost.get("flops", float("nan"))) / CHUNK}
 
 
 def stage_gaitjax(frames: int, repeats: int, numpy_frames: int) -> dict:
     """gaitjax consistency + inverse dynamics, NumPy consistency and Pinocchio RNEA on `frames`."""
-    import jax.numpy as jnp
     from scipy.interpolate import CubicSpline
 
     events = CompileEvents()
     import gaitjax
-    from gaitjax.dynamics.inverse import _run
-    from gaitjax.kinematics.consistency import _consistency, _inputs
     from gaitjax.testing.oracle import PinocchioTree, exact_kinematics, random_inertia
 
     from .numpy_kinematics import NumpyConsistency
@@ -92,19 +96,16 @@ def stage_gaitjax(frames: int, repeats: int, numpy_frames: int) -> dict:
     def consistency():
         return gaitjax.consistent_kinematics(model, points, t)
 
-    P, V, given, tt = _inputs(topo, points, t)
     events.reset()
     sol, first = timed(consistency)
     steady = repeat(consistency, repeats)
     out["consistency"] = {
         "first_call_s": first, "compile_s": first - steady.median, "split_s": events.snapshot(),
         "run": steady.asdict(), "max_phi": float(np.max(sol.phi_max)), "max_iterations": int(np.max(sol.iterations)),
-        "program": _program(_consistency, model, jnp.asarray(P), jnp.asarray(V), jnp.asarray(tt), given, "tree",
-                            1e-12, 20),
+        "program": _program("consistent_kinematics"),
     }  # fmt: skip
 
     from gaitjax.dynamics import mass_orthogonal_kinematics
-    from gaitjax.dynamics.projection import _run as _mass_orthogonal
 
     measured = gaitjax.spline_kinematics(topo, points, t)
 
@@ -117,7 +118,7 @@ def stage_gaitjax(frames: int, repeats: int, numpy_frames: int) -> dict:
     out["mass_orthogonal"] = {
         "first_call_s": first, "compile_s": first - steady.median, "split_s": events.snapshot(),
         "run": steady.asdict(),
-        "program": _program(_mass_orthogonal, model, inertia, sol.t, sol.q, measured.qd, measured.qdd, "tree"),
+        "program": _program("mass_orthogonal_kinematics"),
     }  # fmt: skip
 
     def dynamics(kin=sol, m=model):
@@ -126,11 +127,9 @@ def stage_gaitjax(frames: int, repeats: int, numpy_frames: int) -> dict:
     events.reset()
     _, first = timed(dynamics)
     steady = repeat(dynamics, repeats)
-    g = jnp.asarray((0.0, -9.81, 0.0))
     out["dynamics"] = {
         "first_call_s": first, "compile_s": first - steady.median, "split_s": events.snapshot(),
-        "run": steady.asdict(),
-        "program": _program(_run, model, inertia, loads, g, sol.t, sol.q, sol.qd, sol.qdd, "tree"),
+        "run": steady.asdict(), "program": _program("inverse_dynamics"),
     }  # fmt: skip
     out["peak_rss_mb"] = peak_rss_mb()
 
@@ -247,7 +246,49 @@ def stage_bundled_trial() -> dict:
             "stages_s": {k: float(v) for k, v in result.timings.items()}, "peak_rss_mb": peak_rss_mb()}
 
 
-STAGES = {"gaitjax": stage_gaitjax, "opensim": stage_opensim, "bundled-trial": stage_bundled_trial}
+_REPEAT_IN_PROCESS = """
+import sys, time
+from gaitjax.cli import main
+times = []
+for _ in range(int(sys.argv[2])):
+    start = time.perf_counter()
+    main(["analyze", "--example", "walking", "--out", sys.argv[1]])
+    times.append(time.perf_counter() - start)
+print("TIMES", *times)
+"""
+
+
+def stage_startup(repeats: int = 5) -> dict:
+    """`gaitjax analyze --example walking` (outputs and plots included) as the user runs it: a
+    new process on an empty program cache (the first run after installing), `repeats` new
+    processes on the cache it left, and `repeats` runs inside one process after its first."""
+    import resource
+    import time
+
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ, GAITJAX_CACHE_DIR=str(Path(tmp) / "cache"), OPENBLAS_NUM_THREADS="1")
+        env.pop("GAITJAX_CACHE", None)
+
+        def process(*args) -> tuple[float, str]:
+            start = time.perf_counter()
+            proc = subprocess.run([sys.executable, *args], env=env, capture_output=True, text=True, timeout=900)
+            if proc.returncode:
+                raise RuntimeError(proc.stderr.strip().splitlines()[-1])
+            return time.perf_counter() - start, proc.stdout
+
+        cli = ("-m", "gaitjax.cli", "analyze", "--example", "walking", "--out", str(Path(tmp) / "out"))
+        first, _ = process(*cli)
+        later = [process(*cli)[0] for _ in range(repeats)]
+        _, text = process("-c", _REPEAT_IN_PROCESS, str(Path(tmp) / "out"), str(repeats + 1))
+        inside = [float(x) for x in next(ln for ln in text.splitlines() if ln.startswith("TIMES")).split()[2:]]
+        summary = json.loads((Path(tmp) / "out" / "summary.json").read_text())
+    return {"first_run_s": first, "second_run": Stats.of(later).asdict(), "in_process": Stats.of(inside).asdict(),
+            "stages_s_last_in_process": summary["timings_s"],
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}  # fmt: skip
+
+
+STAGES = {"gaitjax": stage_gaitjax, "opensim": stage_opensim, "bundled-trial": stage_bundled_trial,
+          "startup": stage_startup}
 
 
 # ------------------------------------------------------------------------------ orchestration
@@ -259,7 +300,7 @@ def run_child(stage: str, flags: str = "", timeout: float = 600.0, **kwargs) -> 
         cmd = [sys.executable, "-m", "benchmarks", "--child", stage, "--child-out", str(path),
                "--child-args", json.dumps(kwargs)]  # fmt: skip
         root = str(Path(__file__).resolve().parent.parent)
-        env = dict(os.environ, XLA_FLAGS=flags, OPENBLAS_NUM_THREADS="1",
+        env = dict(os.environ, XLA_FLAGS=flags, OPENBLAS_NUM_THREADS="1", GAITJAX_CACHE="off",
                    PYTHONPATH=os.pathsep.join(filter(None, (root, os.environ.get("PYTHONPATH")))))
         try:  # cwd: files that tools leave behind (OpenSim's opensim.log) go with the temporary folder
             proc = subprocess.run(cmd, env=env, cwd=tmp, capture_output=True, text=True, timeout=timeout)
@@ -294,22 +335,31 @@ def machine() -> dict:
             **{k: _version(k) for k in ("jax", "jaxlib", "numpy", "scipy", "pin", "opensim", "gaitjax")}}
 
 
-def targets(runs: list[dict]) -> dict:
-    """The issue's must-show targets, judged on the default XLA flags (and shown for both)."""
+def targets(runs: list[dict], startup: dict) -> dict:
+    """Issue 13's targets, per XLA flag set: per-frame times at 1,000 and 10,000 frames, the
+    cold compile of the three stages, and the user's first and later runs (gaitjax's flags)."""
     out = {}
     for label in FLAG_SETS:
-        by_frames = {r["frames"]: r for r in runs if r.get("status") == "ok" and r["flags"] == label}
-        one, ten = by_frames.get(1000), by_frames.get(10000)
         row = {}
-        if one and "numpy" in one:
-            speedup = one["numpy"]["extrapolated_trial_s"] / one["consistency"]["run"]["median"]
-            row["speedup_vs_numpy_1000"] = {"value": speedup, "met": speedup >= TARGETS["speedup"]}
-        if one:
-            compile_s = one["consistency"]["compile_s"] + one["dynamics"]["compile_s"]
-            row["compile_s"] = {"value": compile_s, "met": compile_s <= TARGETS["compile_s"]}
-        if ten:
-            row["peak_mb_10000"] = {"value": ten["peak_rss_mb"], "met": ten["peak_rss_mb"] <= TARGETS["peak_mb_10k"]}
+        for r in (r for r in runs if r.get("status") == "ok" and r["flags"] == label):
+            n = r["frames"]
+            for stage, key in (("consistency", "consistency_us"), ("mass_orthogonal", "mass_orthogonal_us"),
+                               ("dynamics", "dynamics_us")):  # fmt: skip
+                us = r[stage]["run"]["median"] / n * 1e6
+                row[f"{key}_{n}"] = {"value": us, "met": us <= TARGETS[key]}
+            if n == 1000:
+                compile_s = sum(r[k]["compile_s"] for k in ("consistency", "mass_orthogonal", "dynamics"))
+                row["compile_s"] = {"value": compile_s, "met": compile_s <= TARGETS["compile_s"]}
+                if "numpy" in r:
+                    speedup = r["numpy"]["extrapolated_trial_s"] / r["consistency"]["run"]["median"]
+                    row["speedup_vs_numpy_1000"] = {"value": speedup, "met": speedup >= TARGETS["speedup"]}
+            if n == 10000:
+                row["peak_mb_10000"] = {"value": r["peak_rss_mb"], "met": r["peak_rss_mb"] <= TARGETS["peak_mb_10k"]}
         out[label] = row
+    if startup.get("status") == "ok":
+        first, second = startup["first_run_s"], startup["second_run"]["median"]
+        out["default"] |= {"first_run_s": {"value": first, "met": first <= TARGETS["first_run_s"]},
+                           "second_run_s": {"value": second, "met": second <= TARGETS["second_run_s"]}}
     return out
 
 
@@ -334,10 +384,13 @@ def run(quick: bool, frames: list[int], numpy_frames: int, repeats: int, osim: s
     say("OpenSim IK + ID ...")
     results["opensim"] = run_child("opensim", osim=osim)
     say(f"  {results['opensim']['status']}")
+    say("gaitjax analyze --example walking: first run, later runs, repeats in one process ...")
+    results["startup"] = run_child("startup", timeout=1800)
+    say("  " + _startup_line(results["startup"]))
     say("bundled trial through the whole-body pipeline ...")
     results["bundled_trial"] = run_child("bundled-trial")
     say(f"  {results['bundled_trial']['status']}")
-    results["targets"] = targets(results["runs"])
+    results["targets"] = targets(results["runs"], results["startup"])
     results["load_average_end"] = os.getloadavg()
     results["wall_s"] = (datetime.datetime.now(datetime.timezone.utc) - started).total_seconds()
     out.mkdir(parents=True, exist_ok=True)
@@ -361,6 +414,14 @@ def _run_line(r: dict) -> str:
             f"mass-orthogonal {_us(r['mass_orthogonal']['run'], n)} µs/frame; "
             f"ID {_us(r['dynamics']['run'], n)} µs/frame, compile {r['dynamics']['compile_s']:.1f} s; "
             f"peak {r['peak_rss_mb']:.0f} MB")  # fmt: skip
+
+
+def _startup_line(s: dict) -> str:
+    if s.get("status") != "ok":
+        return s.get("status", "?")
+    return (f"first run {s['first_run_s']:.1f} s; later runs {s['second_run']['median']:.2f} s "
+            f"({s['second_run']['min']:.2f}–{s['second_run']['max']:.2f}); in one process "
+            f"{s['in_process']['median']:.2f} s; peak {s['peak_rss_mb']:,.0f} MB")
 
 
 def markdown(res: dict) -> str:
@@ -422,18 +483,44 @@ def markdown(res: dict) -> str:
             f"{max(r['pinocchio']['max_rel_diff_driver_moments'] for r in ok):.1e} (relative, max over frames).",
             "",
         ] if npy else [""]  # fmt: skip
-    lines += ["## Targets (issue 8)", "", "| target | XLA flags | value | met? |", "|---|---|---:|---|"]
+    lines += ["## Targets (issue 13)", "", "| target | XLA flags | value | met? |", "|---|---|---:|---|"]
     names = {"speedup_vs_numpy_1000": ("≥ 10× faster than NumPy per frame, 1,000 frames", "{:.1f}×"),
-             "compile_s": ("compile ≤ 5 s (consistency + ID)", "{:.1f} s"),
-             "peak_mb_10000": ("10,000 frames within 2 GB peak RSS", "{:,.0f} MB")}  # fmt: skip
+             "compile_s": ("compile of the three stages ≤ 5 s cold", "{:.1f} s"),
+             "peak_mb_10000": ("10,000 frames within 2 GB peak RSS", "{:,.0f} MB"),
+             "first_run_s": ("walking example, first run after install ≤ 20 s", "{:.1f} s"),
+             "second_run_s": ("walking example, later runs (new process) ≤ 3 s", "{:.2f} s")}  # fmt: skip
+    for n in (1000, 10000):
+        names |= {f"consistency_us_{n}": (f"consistency ≤ 100 µs/frame, {n:,} frames", "{:.0f} µs"),
+                  f"mass_orthogonal_us_{n}": (f"mass-orthogonal ≤ 100 µs/frame, {n:,} frames", "{:.0f} µs"),
+                  f"dynamics_us_{n}": (f"inverse dynamics ≤ 20 µs/frame, {n:,} frames", "{:.0f} µs")}  # fmt: skip
     for label, row in res["targets"].items():
         for key, value in row.items():
             text, fmt = names[key]
             lines.append(f"| {text} | {label} | {fmt.format(value['value'])} | {'met' if value['met'] else 'MISSED'} |")
+    st = res["startup"]
+    lines += ["", "## What a user waits for", ""]
+    if st.get("status") == "ok":
+        stages = ", ".join(f"{k} {v:.2f}" for k, v in st["stages_s_last_in_process"].items())
+        lines += [
+            "`gaitjax analyze --example walking` (151 frames, the four kinematic variants, every table and plot), "
+            "wall clock of the whole process:", "",
+            "| run | seconds |", "|---|---:|",
+            f"| first, new process, empty program cache (as after installing) | {st['first_run_s']:.1f} |",
+            f"| later, new process, programs loaded from the cache (median of {st['second_run']['repeats']}) | "
+            f"{st['second_run']['median']:.2f} ({st['second_run']['min']:.2f}–{st['second_run']['max']:.2f}) |",
+            f"| repeated inside one process (the same-run baseline; median of {st['in_process']['repeats']}) | "
+            f"{st['in_process']['median']:.2f} ({st['in_process']['min']:.2f}–{st['in_process']['max']:.2f}) |",
+            "", f"A later run costs {st['second_run']['median'] / st['in_process']['median']:.1f}× the in-process "
+            f"repeat: Python, JAX and SciPy imports and loading the programs. Stages of the last in-process run "
+            f"(s): {stages}. Peak RSS of these processes: {st['peak_rss_mb']:,.0f} MB.",
+        ]  # fmt: skip
+    else:
+        lines.append(f"{st['status']}.")
     lines += ["", "## Where the time goes", "",
               "First-call time split by JAX's monitoring events (trace → lower to StableHLO → XLA compile), "
-              "and the size of the optimized XLA program (characters of HLO text; XLA's flop estimate).", "",
-              "| frames | XLA flags | stage | trace s | lower s | XLA compile s | steady run s | HLO chars | GFLOP |",
+              "and the size of the optimized XLA program of one chunk of frames (characters of HLO text; XLA's flop "
+              "estimate per frame). Every trial length runs the same chunk program.", "",
+              "| frames | XLA flags | stage | trace s | lower s | XLA compile s | steady run s | HLO chars | kFLOP/frame |",
               "|---:|---|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for r in ok:
         for stage in ("consistency", "mass_orthogonal", "dynamics"):
@@ -441,15 +528,7 @@ def markdown(res: dict) -> str:
             lines.append(f"| {r['frames']:,} | {r['flags']} | {stage} | {s['split_s']['trace']:.2f} | "
                          f"{s['split_s']['lower']:.2f} | {s['split_s']['xla_compile']:.2f} | "
                          f"{s['run']['median']:.3f} | {s['program']['hlo_chars']:,} | "
-                         f"{s['program']['flops'] / 1e9:.2f} |")  # fmt: skip
-    for label in FLAG_SETS:
-        size = {r["frames"]: r["consistency"] for r in ok if r["flags"] == label}
-        if 1000 in size and 10000 in size:
-            a, b = size[1000], size[10000]
-            lines += ["", f"{label}: consistency per frame at 10,000 frames is "
-                      f"{b['run']['median'] / a['run']['median'] / 10:.1f}× its 1,000-frame figure, while XLA's flop "
-                      f"estimate grows {b['program']['flops'] / a['program']['flops']:.1f}× for 10× the frames and "
-                      f"the Newton iterations stay ≤ {b['max_iterations']}."]  # fmt: skip
+                         f"{s['program']['flops_per_frame'] / 1e3:.0f} |")  # fmt: skip
     o = res["opensim"]
     lines += ["", "## OpenSim", ""]
     if o.get("status") == "ok":

@@ -20,6 +20,11 @@ class Stats:
     max: float
     repeats: int
 
+    @staticmethod
+    def of(seconds) -> Stats:
+        """The statistics of measured `seconds`."""
+        return Stats(float(np.median(seconds)), float(np.min(seconds)), float(np.max(seconds)), len(seconds))
+
     def per(self, n: int) -> Stats:
         """The same statistics divided by `n` (e.g. per frame)."""
         return Stats(self.median / n, self.min / n, self.max / n, self.repeats)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -284,6 +285,9 @@ def _analyze_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fit", action="store_true",
                         help="fit segment masses and centres of mass to the base residuals (whole body)")
     parser.add_argument("--fit-steps", type=int, default=150, help="optimizer steps of --fit")
+    parser.add_argument("--program-cache", metavar="DIR|off",
+                        help="where compiled programs are kept between runs ('off': compile in every process); "
+                             "default $GAITJAX_CACHE_DIR, else the user cache directory")  # fmt: skip
     isb = parser.add_argument_group("isb-running example")
     isb.add_argument("--rate", type=float, default=100.0, help="marker rate, Hz (divides 10 kHz)")
     isb.add_argument("--force-rate", type=float, default=1000.0, help="plate rate, Hz (divides 10 kHz)")
@@ -292,7 +296,12 @@ def _analyze_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="gaitjax", description=__doc__)
+    from gaitjax.programs import cache_dir
+
+    where = cache_dir()
+    epilog = (f"Compiled programs are kept in {where or '(nowhere: GAITJAX_CACHE=off)'} and reused by later runs; "
+              "GAITJAX_CACHE_DIR or --program-cache moves it, GAITJAX_CACHE=off turns it off.")  # fmt: skip
+    parser = argparse.ArgumentParser(prog="gaitjax", description=__doc__, epilog=epilog)
     commands = parser.add_subparsers(dest="command", required=True)
     demo = commands.add_parser("demo", help="project a noisy bundled trial onto its constraints")
     demo.add_argument("--rate", type=float, default=100.0, help="sampling rate, Hz (divides 10 kHz)")
@@ -307,13 +316,18 @@ def main(argv: list[str] | None = None) -> int:
     model.add_argument("--side", choices=["r", "l"], default="r", help="leg (sagittal)")
     model.add_argument("--trunk", action="store_true", help="add a trunk as the base body (sagittal)")
     model.set_defaults(run=_model)
-    analyze = commands.add_parser("analyze", help="joint moments of a lab trial (or a bundled one), tables and plots")
+    analyze = commands.add_parser("analyze", help="joint moments of a lab trial (or a bundled one), tables and plots",
+                                  epilog=epilog)  # fmt: skip
     _analyze_arguments(analyze)
     analyze.set_defaults(run=_analyze)
-    fit = commands.add_parser("fit", help="analyze --fit: segment masses and centres of mass fitted to residuals")
+    fit = commands.add_parser("fit", help="analyze --fit: segment masses and centres of mass fitted to residuals",
+                              epilog=epilog)  # fmt: skip
     _analyze_arguments(fit)
     fit.set_defaults(run=_fit)
     args = parser.parse_args(argv)
+    cache = getattr(args, "program_cache", None)
+    if cache is not None:
+        os.environ.update({"GAITJAX_CACHE": "off"} if cache == "off" else {"GAITJAX_CACHE_DIR": cache})
     return args.run(args)
 
 

@@ -57,7 +57,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import fitting
+from . import fitting, programs
 from .dynamics import BodyInertia, Load, inverse, inverse_dynamics, make_loads, mass_orthogonal_kinematics, projection
 from .dynamics import support_moment
 from .kinematics import (
@@ -165,6 +165,7 @@ class Result:
             "base_residuals": {v: _residual_summary(self.dynamics[v]) for v in VARIANTS},
             "checks": dict(self.checks),
             "timings_s": dict(self.timings),
+            "programs": {"cache_dir": str(programs.cache_dir()), "this_process": programs.stats()},
         }
         if self.residual is not None:
             out["residual_analysis"] = {

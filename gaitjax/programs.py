@@ -258,6 +258,15 @@ class FrameProgram:
             _store(path, compiled, len(args))
         return compiled
 
+    @classmethod
+    def named(cls, name: str) -> FrameProgram:
+        """The program of stage `name` (e.g. ``"inverse_dynamics"``)."""
+        return next(p for p in cls.instances if p.name == name)
+
+    def compiled(self) -> list:
+        """This process's executables of this program (`jax.stages.Compiled`), built or loaded."""
+        return [e for e in self.executables.values() if not isinstance(e, Future)]
+
     def __repr__(self) -> str:
         return f"FrameProgram({self.name!r}, chunk={self.chunk}, {len(self.executables)} executables)"
 
