@@ -700,6 +700,7 @@ def test_csv_truncated(scratch, csv_files, kind, where):
 @example(b"", "markers")
 @example(b"time [s]\n", "reactions")
 @example(b"\x00\x00,\n1,2\n", "markers")
+@example(b'"\x00\n\x00', "markers")  # a quoted header name across lines
 def test_csv_random_bytes(scratch, data, kind):
     refused(CSV_READERS[kind], scratch / "noise.csv", data)
 

@@ -35,7 +35,7 @@ from .trial import (
 
 __all__ = ["read_csv", "read_csv_markers", "read_csv_reactions", "write_csv", "write_json_summary"]
 
-_HEAD = re.compile(r"^\s*(?P<name>.*?)\s*(\[(?P<unit>[^\]]*)\])?\s*$")
+_HEAD = re.compile(r"^\s*(?P<name>.*?)\s*(\[(?P<unit>[^\]]*)\])?\s*$", re.DOTALL)
 
 
 def read_csv(path) -> Table:
@@ -58,11 +58,11 @@ def read_csv(path) -> Table:
     heads = [_HEAD.match(h) for h in rows[0]]
     names = tuple(m["name"] for m in heads)
     units = tuple(m["unit"].strip() if m["unit"] is not None else None for m in heads)
-    bad = [n for n in names if not n or _number(n) or names.count(n) > 1]
+    bad = [n for n in names if not n or _number(n) or names.count(n) > 1 or not n.isprintable()]
     if bad:
         raise DataFileError(
-            f"{source}: line 1 should name each column once (e.g. 'time [s]'), but holds {bad[:3]}; is the header "
-            "row missing or a name repeated?"
+            f"{source}: line 1 should name each column once in printable text (e.g. 'time [s]'), but holds "
+            f"{bad[:3]}; is the header row missing or a name repeated?"
         )
     body = [(k, r) for k, r in zip(at[1:], rows[1:], strict=True) if any(x.strip() for x in r)]
     if not body:
