@@ -173,3 +173,21 @@ def test_structure_digest_is_stable_and_tells_topologies_apart(body33, pendulum)
              "print(gaitjax.programs.structure_digest(humanoid().model))"  # fmt: skip
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert out.stdout.strip() == a
+
+
+def test_prepared_programs_are_built_once_and_agree(tmp_path, monkeypatch):
+    """`prepare` builds in a background thread; the call that needs the program waits for that
+    build instead of starting another, and any frame count runs through it."""
+    monkeypatch.setenv("GAITJAX_CACHE", "off")
+    program = programs.FrameProgram("probe_prepared", lambda c, f: (c @ f, f.sum()))
+    before = programs.stats()
+    program.prepare(np.eye(3), np.zeros((1, 3)))
+    rng = np.random.default_rng(0)
+    for frames in (1, 5, 128, 300):
+        c, f = rng.normal(size=(3, 3)), rng.normal(size=(frames, 3))
+        product, total = program(c, f)
+        np.testing.assert_allclose(product, f @ c.T, rtol=1e-14)
+        np.testing.assert_allclose(total, f.sum(axis=1), rtol=1e-14)
+    assert programs.stats()["compiled"] - before["compiled"] == 1
+    with pytest.raises(ValueError, match="same number of frames"):
+        program(np.eye(3), (np.zeros((4, 3)), np.zeros((5, 3))))

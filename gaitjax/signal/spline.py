@@ -39,11 +39,12 @@ class CubicSpline:
 
     def __call__(self, t: jax.Array, derivative: int = 0) -> jax.Array:
         """Value (or `derivative` 1, 2, 3) at times `t` (any shape) → `t.shape + channels`."""
-        t = jnp.asarray(t, dtype=self.knots.dtype)
-        k = jnp.clip(jnp.searchsorted(self.knots, t, side="right") - 1, 0, self.knots.shape[0] - 2)
-        tau = t - self.knots[k]
-        tau = tau.reshape(tau.shape + (1,) * (self.coefficients.ndim - 2))
-        c0, c1, c2, c3 = (c[k] for c in self.coefficients)
+        knots, coefficients = jnp.asarray(self.knots), jnp.asarray(self.coefficients)  # NumPy ones too
+        t = jnp.asarray(t, dtype=knots.dtype)
+        k = jnp.clip(jnp.searchsorted(knots, t, side="right") - 1, 0, knots.shape[0] - 2)
+        tau = t - knots[k]
+        tau = tau.reshape(tau.shape + (1,) * (coefficients.ndim - 2))
+        c0, c1, c2, c3 = (c[k] for c in coefficients)
         if derivative == 0:
             return c0 + tau * (c1 + tau * (c2 + tau * c3))
         if derivative == 1:
