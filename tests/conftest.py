@@ -8,16 +8,19 @@ import numpy as np
 import pytest
 
 import gaitjax  # noqa: F401  (enables float64)
+from gaitjax import programs
 from gaitjax.testing.models import double_pendulum, humanoid, smooth_motion
 
 
 @pytest.fixture(autouse=True, scope="module")
 def _release_compiled_programs():
-    """Drop JAX's compiled programs after each test module. Every XLA CPU executable holds
+    """Drop JAX's compiled programs after each test module, and gaitjax's in-memory ones (the
+    next module loads those from the on-disk program cache). Every XLA CPU executable holds
     memory mappings of its own; the whole suite compiles enough of them to reach Linux's
     ``vm.max_map_count`` (65,530), where XLA's next compile aborts the process."""
     yield
     jax.clear_caches()
+    programs.clear_memory()
     gc.collect()
 
 
