@@ -132,8 +132,15 @@ def _analyze_isb(args: argparse.Namespace) -> int:
         m = result.joint_moments(variant)
         rms = {j: float(np.sqrt(np.mean((m[j][stance] - truth[j][stance]) ** 2))) for j in truth}
         print(f"  RMS error over stance, {variant:13s}: " + ", ".join(f"{j} {v:.2f} N·m" for j, v in rms.items()))
+    _print_warnings(result)
     print(f"wrote {len(paths)} files to {args.out}")
     return 0
+
+
+def _print_warnings(result) -> None:
+    """The run's warnings (`Result.warnings`, also in summary.json), on stdout."""
+    for w in result.warnings:
+        print(f"warning: {w}")
 
 
 def _read_markers(path: str, up: str | None):
@@ -253,6 +260,7 @@ def _analyze(args: argparse.Namespace) -> int:
         for what, key, unit in (("force", "force_peak_n", "N"), ("moment", "moment_peak_nm", "N·m")):
             b, a = (", ".join(f"{x:.0f}" for x in d[key]) for d in (before, after))
             print(f"peak base residual {what} (x, y, z) before / after fitting: {b} / {a} {unit}")
+    _print_warnings(result)
     print(f"wrote {len(paths)} files to {args.out} in {time.perf_counter() - start:.1f} s")
     return 0
 

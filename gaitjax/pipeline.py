@@ -65,6 +65,7 @@ from .kinematics import (
     consistency,
     KinematicsSolution,
     calibrate,
+    check_times,
     consistent_kinematics,
     driver_histories,
     spline_kinematics,
@@ -111,6 +112,9 @@ class Result:
       the run's quality checks; `landmarks`: the `Landmarks` of a lab trial (else ``None``).
     - `angles`: `(T, n_dof)` driver values for reports (rad; base positions m);
       `timings`: stage → seconds (wall clock, compilation included).
+    - `warnings`: sentences on what the run could not decide well (a residual-analysis
+      cut-off at an end of its search band), also in `summary()` and printed by ``gaitjax
+      analyze``.
     """
 
     t: np.ndarray
@@ -130,6 +134,7 @@ class Result:
     landmarks: object = None
     angles: np.ndarray | None = None
     timings: dict = field(default_factory=dict)
+    warnings: tuple[str, ...] = ()
 
     @property
     def sides(self) -> tuple[str, ...]:
@@ -164,12 +169,14 @@ class Result:
             "dynamics_residual_max": {v: float(np.max(self.dynamics[v].residual)) for v in VARIANTS},
             "base_residuals": {v: _residual_summary(self.dynamics[v]) for v in VARIANTS},
             "checks": dict(self.checks),
+            "warnings": list(self.warnings),
             "timings_s": dict(self.timings),
             "programs": {"cache_dir": str(programs.cache_dir()), "this_process": programs.stats()},
         }
         if self.residual is not None:
             out["residual_analysis"] = {
                 "search_range_hz": list(self.residual.search_range),
+                "coordinates": list(self.residual.channels),
                 "cutoff_per_coordinate_hz": np.asarray(self.residual.cutoff).ravel(),
                 "noise_rms_m": np.asarray(self.residual.noise_rms).ravel(),
             }
@@ -244,14 +251,36 @@ def _ground_loads(topology, ground: Mapping[str, tuple[np.ndarray, np.ndarray]])
                                  for s, (f, m) in ground.items()})  # fmt: skip
 
 
-def _marker_cutoff(x, fs: float, cutoff, search_range):
-    """The markers' cut-off (Hz) and the `ResidualAnalysis` behind it (``None`` if given)."""
+def _marker_cutoff(x, fs: float, cutoff, search_range, channels):
+    """The markers' cut-off (Hz), the `ResidualAnalysis` behind it (``None`` if given) and the
+    warnings it calls for (`_edge_warnings`). `channels`: the names of `x`'s coordinates."""
     if cutoff != "residual":
-        return float(cutoff), None
+        return float(cutoff), None, ()
     top = SEARCH_RANGES[search_range][1] if isinstance(search_range, str) else search_range[1]
-    noise = (top + 1.0, fs / 4) if 2.0 * top >= fs / 4 else None  # 16–25 Hz at 100 Hz; 9–15 Hz at 60 Hz
-    analysis = residual_analysis(x, fs, search_range=search_range, noise_region=noise)
-    return _same_cutoff(analysis), analysis
+    # Where the default noise region (2·top to fs/4) is narrower than 1 Hz (or empty): top + 1 to fs/4,
+    # 16–25 Hz at 100 Hz, 16–30 Hz at 120 Hz, 9–15 Hz at 60 Hz.
+    noise = (top + 1.0, fs / 4) if 2.0 * top > fs / 4 - 1.0 else None
+    analysis = residual_analysis(x, fs, search_range=search_range, noise_region=noise, channels=channels)
+    return _same_cutoff(analysis), analysis, _edge_warnings(analysis)
+
+
+def _edge_warnings(analysis) -> tuple[str, ...]:
+    """A warning for the marker coordinates whose residual-analysis cut-off lies at the bottom,
+    and one for those at the top, of the search band (`ResidualAnalysis.edge_channels`)."""
+    lo, hi = analysis.search_range
+    out = []
+    for names, end, wider in zip(analysis.edge_channels(), ("bottom", "top"), ((lo / 2, hi), (lo, 1.5 * hi)),
+                                 strict=True):  # fmt: skip
+        if names:
+            listed = ", ".join(names[:8]) + (f" and {len(names) - 8} more" if len(names) > 8 else "")
+            which = f"cut-offs of {listed} are" if len(names) > 1 else f"cut-off of {listed} is"
+            out.append(
+                f"residual analysis: the {which} at the {end} of the search band {lo:g}–{hi:g} Hz: set by the "
+                f"band, not by the data. Widen the band (e.g. search_range=({wider[0]:g}, {wider[1]:g}) of "
+                "analyze_trial / analyze_sagittal) or give the cut-off yourself (cutoff= in Hz; gaitjax analyze "
+                "--cutoff HZ)."
+            )
+    return tuple(out)
 
 
 def _timed(timings: dict, stage: str, progress, fn, *args, **kwargs):
@@ -314,6 +343,7 @@ def analyze_sagittal(
     cutoff: str | float = "residual",
     same_cutoff: bool = True,
     search_range: str | tuple[float, float] = (2.0, 15.0),
+    resample_times: bool = False,
     progress=None,
 ) -> Result:
     """Filtered markers and ground reaction → consistent kinematics → inverse dynamics.
@@ -321,7 +351,7 @@ def analyze_sagittal(
     **Arguments:**
     - `points`: `hip_{side}`, `knee_{side}`, `ankle_{side}`, `toe_{side}` → `(T, 3)` (m, lab
       frame, x forward, y up), raw.
-    - `t`: `(T,)` marker times (s), uniform.
+    - `t`: `(T,)` marker times (s), uniform (`gaitjax.kinematics.check_times`).
     - `forces`: the plate's outputs at `force_t` (see `_plate`): ``force`` `(F, 2|3)` N and
       ``cop`` `(F,)` m (x on the floor), optional ``free_moment``; or ``moment`` about the origin.
     - `force_t`: `(F,)` plate times (s), uniform, covering `t`.
@@ -336,27 +366,39 @@ def analyze_sagittal(
     - `search_range`: band (Hz) for the markers' residual analysis. The default 2–15 Hz is
       for running: heel strike puts content above the paper's 8 Hz into the distal markers
       (see `tests/test_signal_isb.py`); pass ``"markers"`` for the paper's 2–8 Hz.
+    - `resample_times`: if ``True``, times need not be uniform: the markers and the plate's
+      force and moment are each resampled by cubic spline (`gaitjax.signal.resample`) onto as
+      many uniform times from their first time to their last (the mean step: within 1 ms/(T − 1)
+      of the true step for times rounded to 1 ms, where the median step is off by up to
+      0.5 ms), and the result's `t` is that grid. For samples taken at the times given; times
+      only rounded on export are better rebuilt from the rate (``t[0] + np.arange(T) / rate``).
     - `progress`: called with each stage's name as it starts (e.g. `print`), or ``None``.
 
     **Returns:** a `Result`.
     """
     timings: dict[str, float] = {}
-    t = np.asarray(t, dtype=np.float64)
-    force_t = np.asarray(force_t, dtype=np.float64)
-    fs = float(rate) if rate is not None else _rate(t)
-    fs_plate = _rate(force_t)
     topology = sagittal_leg(side)
-    _prepare_programs(topology, side)
     names = topology.point_names
     raw = np.stack([np.asarray(points[n], dtype=np.float64) for n in names], axis=1)  # (T, P, 3)
+    force, moment = _plate(forces)
+    if resample_times:
+        t, raw = _on_uniform_times(t, raw, "t (marker times)")
+        force_t, wrench = _on_uniform_times(force_t, np.stack([force, moment], axis=1), "force_t (plate times)")
+        force, moment = wrench[:, 0], wrench[:, 1]
+    remedy = ", or pass resample_times=True"
+    t = check_times(t, len(raw), name="t (marker times)", remedy=remedy)
+    force_t = check_times(force_t, len(force), name="force_t (plate times)", remedy=remedy)
+    fs = float(rate) if rate is not None else _rate(t)
+    fs_plate = _rate(force_t)
+    _prepare_programs(topology, side)
 
     # 1. Filter: markers (cut-off by residual analysis), then the plate at the same cut-off.
     start = time.perf_counter()
     planar = raw[:, :, :2]
-    fc, analysis = _marker_cutoff(planar, fs, cutoff, search_range)
+    coordinates = [f"{n} {axis}" for n in names for axis in "xy"]
+    fc, analysis, warnings = _marker_cutoff(planar, fs, cutoff, search_range, coordinates)
     filtered = raw.copy()
     filtered[:, :, :2] = butterworth_lowpass(planar, fs, fc)
-    force, moment = _plate(forces)
     if same_cutoff:
         fc_plate = fc
     else:
@@ -373,7 +415,15 @@ def analyze_sagittal(
         topology, points_f, t, lambda _: _body_inertia(topology, segments), lambda _: ground, timings, progress)
     subject = {"model": "sagittal", "side": side}
     return Result(t, fc, fc_plate, analysis, points_f, {side: (force, moment)}, model, inertia, kin, variants,
-                  dynamics, {side: _sagittal_joints(side)}, subject, timings=timings)  # fmt: skip
+                  dynamics, {side: _sagittal_joints(side)}, subject, timings=timings, warnings=warnings)  # fmt: skip
+
+
+def _on_uniform_times(t, x, name: str):
+    """`x` `(N, …)` sampled at the increasing times `t` (called `name`), resampled by cubic
+    spline onto N uniform times from ``t[0]`` to ``t[-1]``. **Returns:** ``(times, samples)``."""
+    t = check_times(t, len(x), name=name, uniform=False)
+    grid = np.linspace(t[0], t[-1], len(t))
+    return grid, resample(t, x, grid)
 
 
 def facing_axis(points: Mapping[str, np.ndarray], up: str) -> str:
@@ -482,6 +532,7 @@ def analyze_trial(
     """
     if model not in ("whole-body", "sagittal"):
         raise ValueError(f"model must be 'whole-body' or 'sagittal', got {model!r}")
+    check_times(trial.t, len(trial.t), name=f"{trial.source}: the time column")
     timings: dict[str, float] = {}
     if progress is not None:
         progress("condition markers")
@@ -496,7 +547,8 @@ def analyze_trial(
     lab, first, dropped = _prepare(trial, needed, max(1, int(round(max_gap * trial.rate))))
     t, fs = lab.t, lab.rate
     cols = [lab.index(n) for n in needed]
-    fc, analysis = _marker_cutoff(lab.positions[:, cols], fs, cutoff, search_range)
+    coordinates = [f"{n} {axis}" for n in needed for axis in "xyz"]  # the file's axes
+    fc, analysis, warnings = _marker_cutoff(lab.positions[:, cols], fs, cutoff, search_range, coordinates)
     positions = lab.positions.copy()
     positions[:, cols] = butterworth_lowpass(positions[:, cols], fs, fc)
     lab = replace(lab, positions=positions)
@@ -553,7 +605,7 @@ def analyze_trial(
     }  # fmt: skip
     result = Result(t, fc, fc_plate, analysis, points, {s: ground[s] for s in sides}, calibrated, inertia, kin,
                     variants, dynamics, joints, subject, landmarks=landmarks, angles=angles,
-                    timings=timings)  # fmt: skip
+                    timings=timings, warnings=warnings)  # fmt: skip
     return replace(result, checks=_lab_checks(result, reactions, mass))
 
 

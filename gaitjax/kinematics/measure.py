@@ -48,15 +48,47 @@ def require_x64() -> None:
         )
 
 
-def check_times(t, n_frames: int) -> np.ndarray:
-    """`t` as float64 `(n_frames,)`, strictly increasing, at least 4 frames (cubic splines)."""
+def check_times(t, n_frames: int, *, name: str = "t", uniform: bool = True, remedy: str = "") -> np.ndarray:
+    """`t` as float64 `(n_frames,)`: strictly increasing, at least 4 frames (cubic splines), and
+    uniform — the filters and the splines' derivatives assume it.
+
+    Uniform means every step within 10⁻⁴ of the median step. Times computed in float64
+    (``np.arange(n) / rate``, ``np.linspace``) deviate by rounding only, a few 10⁻¹⁶ of the last
+    time: under 10⁻⁹ of a step for a million frames. Times rounded to 1 ms (exported tables)
+    at a rate with a non-integer number of ms per frame (60, 120, 150 Hz, …, up to 1 kHz) have
+    steps 1 ms apart: 6 % of a step at 60 Hz, more at higher rates (caught for any step under
+    10 s, once both step lengths occur). Between the two, a step off by 10⁻⁴ of itself moves a
+    cubic spline's second derivative by about 6·10⁻⁴ v/Δt: 0.3 m/s² for a foot at 5 m/s at
+    100 Hz, 3 m/s² at 1 kHz (rounding to 1 ms at 150 Hz: 240 m/s²).
+
+    **Arguments:**
+    - `t`: times (s); `n_frames`: the frames of the data they belong to.
+    - `name`: what `t` is, for the messages; `uniform`: check uniformity (else only the rest);
+      `remedy`: another way to fix non-uniform times, added to that message.
+
+    **Returns:** `t` as a float64 array. Raises `MissingDataError` naming the first bad frame.
+    """
     t = np.asarray(t, dtype=np.float64)
     if t.shape != (n_frames,):
-        raise MissingDataError(f"t must have shape ({n_frames},) like the points, got {t.shape}")
+        raise MissingDataError(f"{name} must have shape ({n_frames},) like the data, got {t.shape}")
     if n_frames < 4:
         raise MissingDataError(f"a trial needs at least 4 frames for cubic splines, got {n_frames}")
-    if not np.all(np.diff(t) > 0):
-        raise MissingDataError(f"t must be strictly increasing (first bad frame {np.argmax(np.diff(t) <= 0) + 1})")
+    dt = np.diff(t)
+    if not np.all(dt > 0):
+        raise MissingDataError(f"{name} must be strictly increasing (first bad frame {np.argmax(dt <= 0) + 1})")
+    step = np.median(dt)
+    off = np.flatnonzero(np.abs(dt - step) > 1e-4 * step)
+    if uniform and off.size:
+        k = off[0]
+        raise MissingDataError(
+            f"{name} is not uniform: frame {k + 1} is {1e3 * dt[k]:.6g} ms after frame {k}, the median step "
+            f"being {1e3 * step:.6g} ms (a deviation of {1e3 * abs(dt[k] - step):.3g} ms, "
+            f"{100 * abs(dt[k] - step) / step:.3g} % of a step; at most 0.01 % is allowed; {off.size} of "
+            f"{dt.size} steps deviate). The filters and splines assume uniform sampling. If the samples were "
+            f"uniform and only their times were rounded (e.g. exported to 1 ms), rebuild the times from the "
+            f"rate: t = t[0] + np.arange({n_frames}) / rate; otherwise resample the data onto uniform times "
+            f"(gaitjax.signal.resample){remedy}."
+        )
     return t
 
 

@@ -25,6 +25,11 @@ trajectories and ground reaction forces at different cut-offs creates large arte
 moments at impacts: the two sides of the Newton–Euler equations then pass through different
 filters. Since the filter is linear, one cut-off for all of them keeps the equations
 consistent; `same_cutoff` picks it from the markers' residual analysis.
+
+**At the edge of the band.** A cut-off at (within `EDGE_TOLERANCE` of) an end of the search
+range was chosen by the band, not by the data: the curve met its noise line outside the band,
+or before the band's bottom. `ResidualAnalysis.edge_channels` names those channels, so that
+a caller can say so and suggest a wider band.
 """
 
 from dataclasses import dataclass
@@ -41,6 +46,11 @@ SEARCH_RANGES: dict[str, tuple[float, float]] = {
 """Cut-off search ranges (Hz) by kind of signal, after Silva & Ambrósio (2002) §2."""
 
 _GRID_STEP = 0.25  # Hz, default spacing of candidate cut-offs
+
+EDGE_TOLERANCE = 0.01
+"""Hz: a cut-off this close to an end of the search range is at the edge. Well below the
+0.25 Hz grid and the choice's own scatter, so only cut-offs the band set are flagged (clipped,
+or at the first grid point), and crossings no one could tell from them."""
 
 
 @dataclass(frozen=True)
@@ -60,6 +70,7 @@ class ResidualAnalysis:
     - `residual`: `R(fc)` for each candidate and channel, shape `(K, *channels)`.
     - `noise_region`: the band of `fc_grid` (Hz) the line was fitted to.
     - `search_range`: the band (Hz) the cut-off was restricted to.
+    - `channels`: a name for each channel, in the order of `cutoff.ravel()`.
     """
 
     cutoff: np.ndarray
@@ -71,6 +82,15 @@ class ResidualAnalysis:
     residual: np.ndarray
     noise_region: tuple[float, float]
     search_range: tuple[float, float]
+    channels: tuple[str, ...]
+
+    def edge_channels(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """The channels whose cut-off is within `EDGE_TOLERANCE` of the bottom, and of the
+        top, of `search_range` (see the module docstring)."""
+        lo, hi = self.search_range
+        fc = np.asarray(self.cutoff).ravel()
+        return (tuple(c for c, f in zip(self.channels, fc, strict=True) if f <= lo + EDGE_TOLERANCE),
+                tuple(c for c, f in zip(self.channels, fc, strict=True) if f >= hi - EDGE_TOLERANCE))  # fmt: skip
 
     def line(self) -> np.ndarray:
         """The fitted noise line over `fc_grid`, shape `(K, *channels)`, for plotting."""
@@ -86,6 +106,7 @@ def residual_analysis(
     noise_region: tuple[float, float] | None = None,
     fc_grid=None,
     axis: int = 0,
+    channels=None,
     **filter_options,
 ) -> ResidualAnalysis:
     """Choose a low-pass cut-off for each channel of `x` by Winter's residual analysis.
@@ -100,11 +121,21 @@ def residual_analysis(
     - `fc_grid`: increasing candidate cut-offs (Hz) covering the search range and the noise
       region; default every 0.25 Hz from 0.25 Hz to the top of the noise region.
     - `axis`: the time axis.
+    - `channels`: a name for each channel (e.g. ``"toe_r y"``), in the C order of the channel
+      axes; default their indices (``"[3, 1]"``; ``"x"`` for a single channel).
     - `filter_options`: passed on to `butterworth_lowpass` (`order`, `pad`, `padlen`, ...).
 
     **Returns:** a `ResidualAnalysis` with the cut-offs, noise levels and curves.
     """
     x = np.moveaxis(np.asarray(x, dtype=np.float64), axis, 0)
+    shape = x.shape[1:]
+    if channels is None:
+        names = tuple(str(list(i)) if i else "x" for i in np.ndindex(shape))
+    else:
+        names = tuple(map(str, channels))
+    if len(names) != int(np.prod(shape)):
+        raise FilterError(f"channels has {len(names)} names but x has {int(np.prod(shape))} channels (shape "
+                          f"{shape} besides time): give one name per channel, in C order.")  # fmt: skip
     nyquist = fs / 2
     lo, hi = _band(SEARCH_RANGES[search_range] if isinstance(search_range, str) else search_range)
     if noise_region is None:
@@ -148,17 +179,17 @@ def residual_analysis(
     slope, intercept = np.polyfit(fc_grid[in_noise], flat[in_noise], 1)
     crossing = np.array([_first_crossing(fc_grid, r, a) for r, a in zip(flat.T, intercept, strict=False)])
     cutoff = np.clip(crossing, lo, hi)
-    channels = residual.shape[1:]
     return ResidualAnalysis(
-        cutoff=cutoff.reshape(channels),
-        noise_rms=intercept.reshape(channels),
-        slope=slope.reshape(channels),
-        crossing=crossing.reshape(channels),
-        clipped=(cutoff != crossing).reshape(channels),
+        cutoff=cutoff.reshape(shape),
+        noise_rms=intercept.reshape(shape),
+        slope=slope.reshape(shape),
+        crossing=crossing.reshape(shape),
+        clipped=(cutoff != crossing).reshape(shape),
         fc_grid=fc_grid,
         residual=residual,
         noise_region=(n_lo, n_hi),
         search_range=(lo, hi),
+        channels=names,
     )
 
 
