@@ -221,7 +221,11 @@ class FrameProgram:
         if run is None:
             run = self.executables[key] = self._build(*build)
         elif isinstance(run, Future):
-            run = self.executables[key] = run.result()
+            try:
+                run = self.executables[key] = run.result()
+            except Exception:  # noqa: BLE001  (build it here, so that the error is this call's)
+                del self.executables[key]
+                run = self.executables[key] = self._build(*build)
         else:
             _count("reused")
         consts_dev = jax.device_put(c_leaves)
