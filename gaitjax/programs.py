@@ -3,7 +3,7 @@
 Every per-frame stage of gaitjax (driver values, the projection with its velocity and
 acceleration solves, the mass-orthogonal projection, inverse dynamics) runs as a
 `FrameProgram`: one XLA executable per stage, model structure, static options and chunk of
-`CHUNK` frames, called chunk by chunk over a trial of any length (the last chunk padded by
+`CHUNK` frames (`DENSE_CHUNK` on the dense reference paths), called chunk by chunk over a trial of any length (the last chunk padded by
 repeating its last frame). A subject's constants (lengths, angles, masses, …) are arguments of
 the program, never constants inside it, so another subject, another trial length, other marker
 data or loads, and the four kinematic variants all run through the same executable.
@@ -46,11 +46,20 @@ import jax
 import numpy as np
 from jax.experimental import serialize_executable
 
-__all__ = ["CHUNK", "FrameProgram", "cache_dir", "clear_memory", "stats", "structure_digest"]
+__all__ = ["CHUNK", "DENSE_CHUNK", "FrameProgram", "chunk_by_method", "cache_dir", "clear_memory", "stats", "structure_digest"]
 
 #: Frames per call of a compiled program: large enough that per-call overhead vanishes, small
 #: enough that short trials waste little work on padding and one chunk's Jacobians stay small.
 CHUNK = 128
+
+#: Frames per call on the dense reference paths, whose frames cost milliseconds each: short
+#: trials (tests, closed loops) are not padded to a whole `CHUNK`.
+DENSE_CHUNK = 8
+
+
+def chunk_by_method(options: dict) -> int:
+    """`CHUNK` for the ``tree`` path, `DENSE_CHUNK` for the ``dense`` one."""
+    return DENSE_CHUNK if options.get("method") == "dense" else CHUNK
 
 _FORMAT = b"gaitjax-program 1\n"
 _counts = {"compiled": 0, "loaded": 0, "reused": 0}
@@ -178,7 +187,7 @@ class FrameProgram:
     **Arguments:** `name` (the stage, also the cache entry's prefix); `fn(consts, frame,
     **options)`: one frame's outputs, a tuple of arrays, from `consts` (a pytree shared by all
     frames: model, inertia, …) and `frame` (a pytree of one frame's arrays); `chunk`: frames
-    per call.
+    per call, or a function of the options that gives it (e.g. `chunk_by_method`).
 
     Calling it with `consts`, `frames` (the same pytree with a leading frame axis of any
     length ``T ≥ 1``) and hashable `options` returns the tuple of outputs with ``T`` leading.
@@ -186,8 +195,9 @@ class FrameProgram:
 
     instances: list[FrameProgram] = []
 
-    def __init__(self, name: str, fn: Callable, chunk: int = CHUNK):
-        self.name, self.fn, self.chunk = name, fn, chunk
+    def __init__(self, name: str, fn: Callable, chunk: int | Callable[[dict], int] = CHUNK):
+        self.name, self.fn = name, fn
+        self.chunk_of = chunk if callable(chunk) else (lambda options: chunk)
         self.executables: dict = {}
         FrameProgram.instances.append(self)
 
@@ -229,14 +239,15 @@ class FrameProgram:
         else:
             _count("reused")
         consts_dev = jax.device_put(c_leaves)
-        pad = -T % self.chunk
+        size = self.chunk_of(options)
+        pad = -T % size
         if pad:
             f_leaves = [np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]) for x in f_leaves]
-        outs = [run(*consts_dev, *(x[s : s + self.chunk] for x in f_leaves)) for s in range(0, T + pad, self.chunk)]
+        outs = [run(*consts_dev, *(x[s : s + size] for x in f_leaves)) for s in range(0, T + pad, size)]
         return tuple(np.concatenate([np.asarray(o[k]) for o in outs])[:T] for k in range(len(outs[0])))
 
     def _build(self, c_tree, f_tree, signature, options):
-        n_consts = c_tree.num_leaves
+        n_consts, size = c_tree.num_leaves, self.chunk_of(options)
 
         def chunk_fn(*leaves):
             consts = jax.tree_util.tree_unflatten(c_tree, leaves[:n_consts])
@@ -244,8 +255,8 @@ class FrameProgram:
             return tuple(jax.vmap(lambda f: self.fn(consts, f, **options))(frames))
 
         args = [jax.ShapeDtypeStruct(s, d) for s, d in signature[0]]
-        args += [jax.ShapeDtypeStruct((self.chunk, *s), d) for s, d in signature[1]]
-        description = json.dumps([self.name, _qualname(self.fn), self.chunk, _treedef(c_tree), _treedef(f_tree),
+        args += [jax.ShapeDtypeStruct((size, *s), d) for s, d in signature[1]]
+        description = json.dumps([self.name, _qualname(self.fn), size, _treedef(c_tree), _treedef(f_tree),
                                   [[list(s), d] for group in signature for s, d in group],
                                   _stable(tuple(sorted(options.items()))), _environment()])  # fmt: skip
         digest = hashlib.sha256(description.encode()).hexdigest()
@@ -272,7 +283,7 @@ class FrameProgram:
         return [e for e in self.executables.values() if not isinstance(e, Future)]
 
     def __repr__(self) -> str:
-        return f"FrameProgram({self.name!r}, chunk={self.chunk}, {len(self.executables)} executables)"
+        return f"FrameProgram({self.name!r}, {len(self.executables)} executables)"
 
 
 def _tree_of(n: int, args: bool):

@@ -43,7 +43,7 @@ from ..kinematics.constraints import local_jacobian, phi_q
 from ..kinematics.measure import require_x64
 from ..kinematics.solve import block_inverses
 from ..model import Model, Topology
-from ..programs import FrameProgram
+from ..programs import FrameProgram, chunk_by_method
 from .expanded import expansion, phi_expanded
 from .inertia import BodyInertia
 from .loads import LoadError, Loads, load_wrench_y, no_loads
@@ -285,7 +285,7 @@ def _program_frame(consts, frame, method):
     return dynamics_frame(model, inertia, loads, gravity, q, qd, qdd, method=method)
 
 
-_PROGRAM = FrameProgram("inverse_dynamics", _program_frame)
+_PROGRAM = FrameProgram("inverse_dynamics", _program_frame, chunk=chunk_by_method)
 
 
 def _check(model: Model, inertia: BodyInertia, kinematics, loads: Loads | None):

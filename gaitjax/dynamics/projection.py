@@ -40,7 +40,7 @@ from ..kinematics.constraints import driver_values, gamma, phi_q
 from ..kinematics.measure import frame_ranges
 from ..kinematics.solve import _linear_solver, resolve_method
 from ..model import Model
-from ..programs import FrameProgram
+from ..programs import FrameProgram, chunk_by_method
 from .inertia import BodyInertia
 from .inverse import _zero_theta_motion
 from .mass import body_mass_matrices, mass_matrix
@@ -100,7 +100,8 @@ def projection_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t, 
 
 
 _PROGRAM = FrameProgram("mass_orthogonal_kinematics",
-                        lambda consts, f, method: projection_frame(*consts, *f, method=method))  # fmt: skip
+                        lambda consts, f, method: projection_frame(*consts, *f, method=method),
+                        chunk=chunk_by_method)  # fmt: skip
 
 
 def prepare_programs(model: Model, inertia: BodyInertia, *, method: str = "auto") -> None:

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..model import Model, ModelError, Topology
-from ..programs import FrameProgram
+from ..programs import FrameProgram, chunk_by_method
 from ..signal.spline import CubicSpline, interpolate
 from .constraints import driver_values, phi_q
 from .measure import (
@@ -196,7 +196,7 @@ def _projection_frame(model: Model, frame, *, method: str, tol: float, max_iter:
     return fs.q, fs.qd, fs.qdd, fs.phi_initial, fs.phi_max, fs.iterations
 
 
-_PROJECTION = FrameProgram("consistent_kinematics", _projection_frame)
+_PROJECTION = FrameProgram("consistent_kinematics", _projection_frame, chunk=chunk_by_method)
 
 
 def prepare_programs(model: Model, *, method: str = "auto", tol: float = 1e-12, max_iter: int = 20) -> None:

@@ -24,7 +24,7 @@ from jax import lax
 from ..model import Model, Topology
 from .constraints import Motion, gamma, local_jacobian, nu, phi, phi_q, row_slots
 
-__all__ = ["CHUNK", "FrameSolution", "map_frames", "solve_frame", "tree_structure", "TreeStructure"]
+__all__ = ["FrameSolution", "solve_frame", "tree_structure", "TreeStructure"]
 
 
 @dataclass(frozen=True)
@@ -259,24 +259,6 @@ def solve_frame(
     qd = solve(fac, nu(model, motion, q, t))
     qdd = solve(fac, gamma(model, motion, q, qd, t))
     return FrameSolution(q, qd, qdd, err0, err, iterations)
-
-
-#: Frames solved together by `map_frames`: each chunk's Newton loop runs as long as its
-#: slowest frame, only one chunk's Jacobians are alive at a time, and vmapping 512 frames at
-#: once was seen to stall XLA on CPU.
-CHUNK = 128
-
-
-def map_frames(fn, xs, chunk: int = CHUNK):
-    """``fn`` of one frame over the leading axis of the pytree `xs`, `chunk` frames vmapped at
-    a time. The frames are padded (repeating the last) to whole chunks, so XLA compiles one
-    chunk's program and no separate remainder."""
-    n = jax.tree.leaves(xs)[0].shape[0]
-    size = min(chunk, n)
-    pad = -n % size
-    padded = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]), xs) if pad else xs
-    out = lax.map(fn, padded, batch_size=size)
-    return jax.tree.map(lambda y: y[:n], out) if pad else out
 
 
 def resolve_method(topology: Topology, method: str) -> str:
