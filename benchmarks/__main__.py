@@ -1,6 +1,7 @@
 """``python -m benchmarks``: the whole benchmark in one run (see `benchmarks.suite`).
 
-    python -m benchmarks                  # 1,000 and 10,000 frames, both XLA fusion settings, the walking example as the user runs it (~15 min)
+    python -m benchmarks                  # 1,000 and 10,000 frames, both XLA fusion settings,
+                                          # the walking example as the user runs it (~8 min)
     python -m benchmarks --quick          # 1,000 frames, default XLA flags (~5 min)
     python -m benchmarks --osim subject01_simbody.osim   # also run OpenSim's IK and ID tools
 

@@ -520,7 +520,8 @@ def markdown(res: dict) -> str:
               "First-call time split by JAX's monitoring events (trace → lower to StableHLO → XLA compile), "
               "and the size of the optimized XLA program of one chunk of frames (characters of HLO text; XLA's flop "
               "estimate per frame). Every trial length runs the same chunk program.", "",
-              "| frames | XLA flags | stage | trace s | lower s | XLA compile s | steady run s | HLO chars | kFLOP/frame |",
+              "| frames | XLA flags | stage | trace s | lower s | XLA compile s | steady run s | HLO chars "
+              "| kFLOP/frame |",
               "|---:|---|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for r in ok:
         for stage in ("consistency", "mass_orthogonal", "dynamics"):

@@ -3,10 +3,11 @@
 Every per-frame stage of gaitjax (driver values, the projection with its velocity and
 acceleration solves, the mass-orthogonal projection, inverse dynamics) runs as a
 `FrameProgram`: one XLA executable per stage, model structure, static options and chunk of
-`CHUNK` frames (`DENSE_CHUNK` on the dense reference paths), called chunk by chunk over a trial of any length (the last chunk padded by
-repeating its last frame). A subject's constants (lengths, angles, masses, …) are arguments of
-the program, never constants inside it, so another subject, another trial length, other marker
-data or loads, and the four kinematic variants all run through the same executable.
+`CHUNK` frames (`DENSE_CHUNK` on the dense reference paths), called chunk by chunk over a
+trial of any length (the last chunk padded by repeating its last frame). A subject's constants
+(lengths, angles, masses, …) are arguments of the program, never constants inside it, so
+another subject, another trial length, other marker data or loads, and the four kinematic
+variants all run through the same executable.
 
 Executables are also kept on disk, in `cache_dir()`: a later process loads them and neither
 traces, lowers nor compiles. An entry's name is a SHA-256 digest of everything the executable
@@ -46,7 +47,8 @@ import jax
 import numpy as np
 from jax.experimental import serialize_executable
 
-__all__ = ["CHUNK", "DENSE_CHUNK", "FrameProgram", "chunk_by_method", "cache_dir", "clear_memory", "stats", "structure_digest"]
+__all__ = ["CHUNK", "DENSE_CHUNK", "FrameProgram", "cache_dir", "chunk_by_method", "clear_memory", "stats",
+           "structure_digest"]
 
 #: Frames per call of a compiled program: large enough that per-call overhead vanishes, small
 #: enough that short trials waste little work on padding and one chunk's Jacobians stay small.

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import os
 
-import jax
 import numpy as np
 
 from .io import write_csv, write_json_summary, write_sto

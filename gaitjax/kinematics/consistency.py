@@ -25,7 +25,6 @@ from ..programs import FrameProgram, chunk_by_method
 from ..signal.spline import CubicSpline, interpolate
 from .constraints import driver_values, phi_q
 from .measure import (
-    MissingDataError,
     check_times,
     check_vectors,
     frame_ranges,
