@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..kinematics.constraints import local_jacobian, phi_q
+from ..kinematics.constraints import local_jacobian, no_motion, phi_q
 from ..kinematics.measure import require_x64
 from ..kinematics.solve import block_inverses
 from ..model import Model, Topology
@@ -186,7 +186,7 @@ def _tree_frame(model: Model, inertia, loads, gravity, q, qd, qdd, f, p, n):
     W = jnp.einsum("bkl,bli->bki", bm.S, ydd) - _applied(topo, bm, y, loads, f, p, n, gravity)
     Q = _pullback(topo, bm, q, W, topo.n_slots)
     # Φ_qᵀ λ = −Q by backward substitution, leaves first.
-    _, grads = local_jacobian(model, _zero_theta_motion(topo), q, 0.0)
+    _, grads = local_jacobian(model, no_motion(topo), q, 0.0)
     acc = jnp.concatenate([-Q, jnp.zeros((1, 3), q.dtype)])  # + the zero slot
     lam = jnp.zeros(topo.n_constraints, q.dtype)
     G_blocks, D_blocks = [], []
@@ -221,10 +221,6 @@ def _tree_frame(model: Model, inertia, loads, gravity, q, qd, qdd, f, p, n):
     return lam, residual, rf, rm, F[topo.base], M[topo.base]
 
 
-def _zero_theta_motion(topo: Topology):
-    return lambda t: jnp.zeros(topo.n_dof)
-
-
 def _dense_frame(model: Model, inertia, loads, gravity, q, qd, qdd, f, p, n):
     topo = model.topology
     bm = body_mass(model, inertia, q)
@@ -238,7 +234,7 @@ def _dense_frame(model: Model, inertia, loads, gravity, q, qd, qdd, f, p, n):
         return ddt - dT(qq, qqd)[0]
 
     R = lagrange(None, q, qd, qdd) - _pullback(topo, bm, q, A, topo.n_slots).reshape(-1)
-    JT = phi_q(model, _zero_theta_motion(topo), q, 0.0).T
+    JT = phi_q(model, no_motion(topo), q, 0.0).T
     lam = jnp.linalg.lstsq(JT, -R)[0]
     residual = jnp.max(jnp.abs(JT @ lam + R))
     # Expanded system: each body on its own copies.
@@ -249,7 +245,7 @@ def _dense_frame(model: Model, inertia, loads, gravity, q, qd, qdd, f, p, n):
     index = {k.name: np.stack([ex.copies[b] for b in k.bodies]) for k in body_kinds(topo)}
     n_copies = len(gather)
     Re = lagrange(index, qe, qde, qdde) - _pullback(topo, bm, qe, A, n_copies, index).reshape(-1)
-    JTe = jax.jacfwd(lambda a: phi_expanded(model, _zero_theta_motion(topo), a, 0.0))(qe).T
+    JTe = jax.jacfwd(lambda a: phi_expanded(model, no_motion(topo), a, 0.0))(qe).T
     lam_e = jnp.linalg.lstsq(JTe, -Re)[0]
     Qc = -(JTe @ (ex.coupling * lam_e).T).T.reshape(-1, n_copies, 3)  # (J + 1, copies, 3)
     Xe = qe.reshape(-1, 3)

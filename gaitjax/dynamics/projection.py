@@ -36,13 +36,12 @@ import jax.scipy.linalg as jsl
 import numpy as np
 
 from ..kinematics import Kinematics
-from ..kinematics.constraints import driver_values, gamma, phi_q
+from ..kinematics.constraints import driver_values, gamma, no_motion, phi_q
 from ..kinematics.measure import frame_ranges
 from ..kinematics.solve import _linear_solver, resolve_method
 from ..model import Model
 from ..programs import FrameProgram, chunk_by_method
 from .inertia import BodyInertia
-from .inverse import _zero_theta_motion
 from .mass import body_mass_matrices, mass_matrix
 
 __all__ = ["mass_orthogonal_kinematics", "prepare_programs", "projection_frame"]
@@ -52,7 +51,7 @@ def _dense_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
     """One frame by the dense formula: the projected ``q̇`` and ``q̈``."""
     topo = model.topology
     rows = len(topo.dot_rows)
-    motion = _zero_theta_motion(topo)  # the rigid-body rows do not depend on the drivers
+    motion = no_motion(topo)  # the rigid-body rows do not depend on the drivers
     A = phi_q(model, motion, q, t)[:rows]
     M = mass_matrix(model, inertia, q)
     W = M + 1e-9 * jnp.trace(M) / M.shape[0] * jnp.eye(M.shape[0])

@@ -28,6 +28,7 @@ from .trial import (
     axis_vector,
     check_rate,
     check_values,
+    check_whole_markers,
     length_scale,
     reactions_from_wrench,
     read_text,
@@ -149,14 +150,7 @@ def read_csv_markers(path, *, units: str | None = None, up: str = "+y") -> Marke
     scale = length_scale(unit or units, source, f"marker columns (e.g. {table.names[cols[0]]})")
     t, rate = _clock(table)
     positions = table.values[:, cols].reshape(t.size, len(markers), 3) * scale
-    gaps = np.isnan(positions)
-    partial = gaps.any(axis=2) & ~gaps.all(axis=2)
-    if partial.any():
-        i, m = np.argwhere(partial)[0]
-        raise DataFileError(
-            f"{source}: marker {markers[m]} has only some of its coordinates at frame {i + 1}; leave all three "
-            "empty for a missing marker."
-        )
+    check_whole_markers(positions, markers, source)
     check_values(positions, markers, source, what="marker", limit=MAX_LENGTH, unit="m")
     return MarkerTrial(tuple(markers), positions, t, rate, source, up.lower(), unit or units)
 

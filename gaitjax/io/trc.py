@@ -15,7 +15,7 @@ import os
 import numpy as np
 
 from .errors import DataFileError, TimeBaseError
-from .trial import MAX_LENGTH, MarkerTrial, check_rate, check_values, length_scale
+from .trial import MAX_LENGTH, MarkerTrial, check_rate, check_values, check_whole_markers, length_scale
 
 __all__ = ["read_trc"]
 
@@ -91,13 +91,6 @@ def read_trc(path, *, units: str | None = None, up: str = "+y") -> MarkerTrial:
             f"(e.g. {data[off[0], 1]:.6g} s instead of {t[off[0]]:.6g} s); fix the header or the times."
         )
     positions = data[:, 2:].reshape(n_frames, n_markers, 3) * scale
-    gaps = np.isnan(positions)
-    partial = gaps.any(axis=2) & ~gaps.all(axis=2)
-    if partial.any():
-        i, m = np.argwhere(partial)[0]
-        raise DataFileError(
-            f"{source}: marker {names[m]} has only some of its coordinates at line {at[i]}; leave all three empty "
-            "for a missing marker."
-        )
+    check_whole_markers(positions, names, source, row="line", numbers=at)
     check_values(positions, names, source, what="marker", limit=MAX_LENGTH, unit="m", row="line", numbers=at)
     return MarkerTrial(tuple(names), positions, t, rate, source, up.lower(), declared or units)

@@ -40,6 +40,7 @@ __all__ = [
     "axis_vector",
     "check_rate",
     "check_values",
+    "check_whole_markers",
     "lab_rotation",
     "length_scale",
     "reactions_from_wrench",
@@ -76,6 +77,18 @@ def check_rate(rate, source: str, what: str) -> float:
             f"{MAX_RATE:g} Hz. Fix the file's header (or its time column)."
         )
     return r
+
+
+def check_whole_markers(positions, names, source: str, *, row: str = "frame", numbers=None) -> None:
+    """Refuse a marker with only some of its three coordinates in a row of `positions`
+    `(N, M, 3)`; the message names the marker and the `row` by `numbers` (default 1 … N)."""
+    gaps = np.isnan(positions)
+    partial = gaps.any(axis=2) & ~gaps.all(axis=2)
+    if partial.any():
+        i, m = np.argwhere(partial)[0]
+        at = np.arange(1, len(positions) + 1) if numbers is None else np.asarray(numbers)
+        raise DataFileError(f"{source}: marker {names[m]} has only some of its coordinates at {row} {at[i]}; "
+                            "leave all three empty for a missing marker.")  # fmt: skip
 
 
 def check_values(values, names, source: str, *, what: str, limit: float, unit: str, nan: bool = True,

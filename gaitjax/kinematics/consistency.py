@@ -17,13 +17,12 @@ from dataclasses import dataclass
 from typing import Mapping
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from ..model import Model, ModelError, Topology
 from ..programs import FrameProgram, chunk_by_method
 from ..signal.spline import CubicSpline, interpolate
-from .constraints import driver_values, phi_q
+from .constraints import driver_values, no_motion, phi_q
 from .measure import (
     check_times,
     check_vectors,
@@ -109,11 +108,8 @@ def _measure(topology: Topology, points, t):
 
 
 _DRIVERS = FrameProgram("driver_values", lambda model, q: (driver_values(model, q),))
-_JACOBIAN = FrameProgram("constraint_jacobian", lambda model, X: (phi_q(model, _no_motion(model), X, 0.0),), chunk=1)
-
-
-def _no_motion(model: Model):
-    return lambda t: jnp.zeros(model.topology.n_dof)
+_JACOBIAN = FrameProgram("constraint_jacobian", lambda model, X: (phi_q(model, no_motion(model.topology), X, 0.0),),
+                         chunk=1)  # fmt: skip
 
 
 def driver_histories(model: Model, q) -> np.ndarray:

@@ -27,6 +27,7 @@ __all__ = [
     "nu",
     "gamma",
     "driver_values",
+    "no_motion",
     "row_slots",
     "local_jacobian",
     "SLOTS_PER_ROW",
@@ -127,10 +128,14 @@ def phi(model: Model, motion: Motion, q: jax.Array, t: jax.Array) -> jax.Array:
     return jnp.concatenate([jax.vmap(fn)(Xz[slots], *args) for fn, slots, args in _kinds(model, motion(t))])
 
 
+def no_motion(topology: Topology) -> Motion:
+    """``θ(t) = 0``: for the rows that do not depend on the drivers, and for ``φ(q)`` itself."""
+    return lambda t: jnp.zeros(topology.n_dof)
+
+
 def driver_values(model: Model, q: jax.Array) -> jax.Array:
     """``φ(q)`` of every driver (angles wrapped to ``(−π, π]``): the measured driver histories."""
-    zero = lambda t: jnp.zeros(model.topology.n_dof)  # noqa: E731
-    return phi(model, zero, q, 0.0)[len(model.topology.dot_rows) :]
+    return phi(model, no_motion(model.topology), q, 0.0)[len(model.topology.dot_rows) :]
 
 
 def phi_q(model: Model, motion: Motion, q: jax.Array, t: jax.Array) -> jax.Array:
