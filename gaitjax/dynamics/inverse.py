@@ -32,7 +32,7 @@ autodiff, ``Φ_q`` by `jacfwd`, least squares, and the expanded system of
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from functools import partial
+from functools import lru_cache, partial
 from typing import Mapping, NamedTuple
 
 import jax
@@ -100,40 +100,51 @@ class InverseDynamics:
 
     def labels(self) -> tuple[tuple[str, Column], ...]:
         """``(key, Column)`` for every reported number, in `columns` order."""
-        topo = self.topology
-        base = topo.bodies[topo.base].name
-        out = []
-        for d in topo.drivers:
-            joint = topo.joints[d.joint].name if d.joint >= 0 else base
-            qty, unit = ("force", "N") if d.kind == "position" else ("moment", "N·m")
-            out.append((f"moment/{d.name}", Column(qty, joint, _side(joint), d.name, unit)))
-        for qty, unit in (("reaction_force", "N"), ("reaction_moment", "N·m")):
-            for j in topo.joints:
-                for ax in "xyz":
-                    out.append((f"{qty}/{j.name}/{ax}", Column(qty, j.name, _side(j.name), ax, unit)))
-        for qty, unit in (("residual_force", "N"), ("residual_moment", "N·m")):
-            for ax in "xyz":
-                out.append((f"{qty}/{base}/{ax}", Column(qty, base, "", ax, unit)))
-        return tuple(out)
+        return _column_labels(self.topology)
 
     def columns(self) -> dict[str, np.ndarray]:
         """Every reported number as named `(T,)` columns (keys as in `labels`)."""
-        T = self.t.shape[0]
-        data = np.concatenate(
-            [np.asarray(self.moment), np.asarray(self.reaction_force).reshape(T, -1),
-             np.asarray(self.reaction_moment).reshape(T, -1), np.asarray(self.base_force),
-             np.asarray(self.base_moment)], axis=1)  # fmt: skip
+        data = self._data()
         return {key: data[:, i] for i, (key, _) in enumerate(self.labels())}
 
     def column(self, key: str) -> np.ndarray:
         """One named column; a bare driver name means ``moment/<driver>``."""
-        cols = self.columns()
-        if key in cols:
-            return cols[key]
-        if f"moment/{key}" in cols:
-            return cols[f"moment/{key}"]
-        raise KeyError(f"no column {key!r}; drivers: {list(self.topology.driver_names)}; "
-                       "other keys look like 'reaction_force/<joint>/x'")
+        index = _column_index(self.topology)
+        i = index.get(key, index.get(f"moment/{key}"))
+        if i is None:
+            raise KeyError(f"no column {key!r}; drivers: {list(self.topology.driver_names)}; "
+                           "other keys look like 'reaction_force/<joint>/x'")
+        return self._data()[:, i]
+
+    def _data(self) -> np.ndarray:
+        T = self.t.shape[0]
+        return np.concatenate(
+            [np.asarray(self.moment), np.asarray(self.reaction_force).reshape(T, -1),
+             np.asarray(self.reaction_moment).reshape(T, -1), np.asarray(self.base_force),
+             np.asarray(self.base_moment)], axis=1)  # fmt: skip
+
+
+@lru_cache(maxsize=32)
+def _column_labels(topo: Topology) -> tuple[tuple[str, Column], ...]:
+    base = topo.bodies[topo.base].name
+    out = []
+    for d in topo.drivers:
+        joint = topo.joints[d.joint].name if d.joint >= 0 else base
+        qty, unit = ("force", "N") if d.kind == "position" else ("moment", "N·m")
+        out.append((f"moment/{d.name}", Column(qty, joint, _side(joint), d.name, unit)))
+    for qty, unit in (("reaction_force", "N"), ("reaction_moment", "N·m")):
+        for j in topo.joints:
+            for ax in "xyz":
+                out.append((f"{qty}/{j.name}/{ax}", Column(qty, j.name, _side(j.name), ax, unit)))
+    for qty, unit in (("residual_force", "N"), ("residual_moment", "N·m")):
+        for ax in "xyz":
+            out.append((f"{qty}/{base}/{ax}", Column(qty, base, "", ax, unit)))
+    return tuple(out)
+
+
+@lru_cache(maxsize=32)
+def _column_index(topo: Topology) -> dict[str, int]:
+    return {key: i for i, (key, _) in enumerate(_column_labels(topo))}
 
 
 jax.tree_util.register_dataclass(

@@ -110,7 +110,6 @@ from functools import cache, cached_property
 from pathlib import Path
 from typing import Mapping
 
-import jax.numpy as jnp
 import numpy as np
 
 from ..dynamics.inertia import BodyInertia
@@ -493,7 +492,7 @@ def whole_body(
         mass_b.append(m)
         com_b.append(R.T @ (c - X0[body.points[0]]))
         inertia_b.append(R.T @ inertia @ R)
-    inertia = BodyInertia(jnp.asarray(mass_b), jnp.asarray(np.stack(com_b)), jnp.asarray(np.stack(inertia_b)))
+    inertia = BodyInertia(np.asarray(mass_b), np.stack(com_b), np.stack(inertia_b))
     raw = driver_histories(model_from_coordinates(topo, X0), X0.reshape(1, -1))[0]
     kinds = np.array([d.kind for d in topo.drivers])
     offsets = np.where(kinds == "position", 0.0, raw)
