@@ -21,6 +21,7 @@ jax.config.update("jax_enable_x64", True)
 
 from .dynamics import BodyInertia, InverseDynamics, Load, inverse_dynamics, make_loads  # noqa: E402
 from .kinematics import (  # noqa: E402
+    FlaggedFramesError,
     Kinematics,
     KinematicsSolution,
     MissingDataError,
@@ -35,6 +36,7 @@ from .model import Angle, Model, ModelBuilder, ModelError, Topology  # noqa: E40
 __all__ = [
     "Angle",
     "BodyInertia",
+    "FlaggedFramesError",
     "InverseDynamics",
     "Load",
     "inverse_dynamics",

@@ -39,9 +39,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..kinematics.constraints import local_jacobian, no_motion, phi_q
+from ..kinematics.checks import CHECK_TOL, SINGULAR, Check, backward_error, enforce, singularity_checks
+from ..kinematics.constraints import coordinate_scales, length_scale, local_jacobian, no_motion, phi_q, row_scales
 from ..kinematics.measure import require_x64
-from ..kinematics.solve import block_inverses
+from ..kinematics.solve import block_inverses, dense_singularity
 from ..model import Model, Topology
 from ..programs import FrameProgram, chunk_by_method
 from .expanded import expansion, phi_expanded
@@ -82,10 +83,13 @@ class InverseDynamics:
     """Inverse dynamics of a trial (sign conventions in the module docstring).
 
     **Fields:** `t` `(T,)`; `lam` `(T, m)` multipliers ``λ`` in the row order of ``Φ``;
-    `residual` `(T,)` max|Φ_qᵀ λ − (g − M q̈ − …)| (nonzero only for redundant or
+    `residual` `(T,)` max|Φ_qᵀ λ − (g − M q̈ − …)| (N, N·m; nonzero only for redundant or
     inconsistent constraint sets); `moment` `(T, n_dof)` per driver; `reaction_force`,
-    `reaction_moment` `(T, J, 3)` per joint; `base_force`, `base_moment` `(T, 3)`; static
-    `topology` and `method`."""
+    `reaction_moment` `(T, J, 3)` per joint; `base_force`, `base_moment` `(T, 3)`; the
+    self-checks (docs/method.md §12): `error` `(T,)` the componentwise backward error of
+    ``Φ_qᵀ λ = …``, `pivot` `(T, B)` each body's smallest relative pivot, `flagged` `(T,)` the
+    frames failing either, `issues` a sentence per failed check; static `topology` and
+    `method`."""
 
     topology: Topology
     method: str
@@ -97,6 +101,10 @@ class InverseDynamics:
     reaction_moment: jax.Array
     base_force: jax.Array
     base_moment: jax.Array
+    error: jax.Array
+    pivot: jax.Array
+    flagged: jax.Array
+    issues: tuple[str, ...] = ()
 
     def labels(self) -> tuple[tuple[str, Column], ...]:
         """``(key, Column)`` for every reported number, in `columns` order."""
@@ -150,8 +158,8 @@ def _column_index(topo: Topology) -> dict[str, int]:
 jax.tree_util.register_dataclass(
     InverseDynamics,
     data_fields=["t", "lam", "residual", "moment", "reaction_force", "reaction_moment", "base_force",
-                 "base_moment"],
-    meta_fields=["topology", "method"],
+                 "base_moment", "error", "pivot", "flagged"],
+    meta_fields=["topology", "method", "issues"],
 )
 
 
@@ -206,14 +214,21 @@ def _tree_frame(model: Model, inertia, loads, gravity, q, qd, qdd, f, p, n):
         own = blk.local[..., None] == np.arange(blk.cols.shape[1])
         G_blocks.append(G)
         D_blocks.append(jnp.einsum("brsk,brsc->brck", G, own.astype(G.dtype)).reshape(G.shape[0], G.shape[1], -1))
-    for blk, G, D_inv in zip(lay.blocks, G_blocks, block_inverses(D_blocks), strict=True):
+    inverses, pivots = block_inverses(D_blocks, [blk.points for blk in lay.blocks], length_scale(model))
+    pivot = jnp.ones(len(topo.bodies), q.dtype)
+    for blk, p in zip(lay.blocks, pivots, strict=True):
+        pivot = pivot.at[blk.bodies].set(p)
+    for blk, G, D_inv in zip(lay.blocks, G_blocks, inverses, strict=True):
         rhs = acc[blk.cols].reshape(G.shape[0], -1)
         lb = jnp.einsum("bji,bj->bi", D_inv, rhs)  # D_bᵀ λ_b = rhs
         lam = lam.at[blk.rows].set(lb)
         off = G * (blk.local < 0)[..., None]
         acc = acc.at[lay.slots[blk.rows]].add(-off * lb[..., None, None])
     JT = jnp.zeros((topo.n_slots + 1, 3), q.dtype).at[lay.slots].add(grads * lam[:, None, None])
+    s = row_scales(model)
+    norms = jnp.zeros((topo.n_slots + 1, 3), q.dtype).at[lay.slots].add(jnp.abs(grads) / s[:, None, None])
     residual = jnp.max(jnp.abs(JT[:-1] + Q))
+    error = _multiplier_error(model, (JT[:-1] + Q).reshape(-1), norms[:-1].reshape(-1), lam, -Q.reshape(-1))
     # Reactions: inertial minus applied wrenches summed over each subtree, leaves first.
     X = q.reshape(-1, 3)
     F, M = _wrench(y, W)
@@ -229,7 +244,7 @@ def _tree_frame(model: Model, inertia, loads, gravity, q, qd, qdd, f, p, n):
         par = lay.proximal[bodies]
         F = F.at[par].add(F[bodies])
         M = M.at[par].add(Mc + jnp.cross(c - r0[par], F[bodies]))
-    return lam, residual, rf, rm, F[topo.base], M[topo.base]
+    return lam, residual, error, pivot, rf, rm, F[topo.base], M[topo.base]
 
 
 def _dense_frame(model: Model, inertia, loads, gravity, q, qd, qdd, f, p, n):
@@ -245,9 +260,12 @@ def _dense_frame(model: Model, inertia, loads, gravity, q, qd, qdd, f, p, n):
         return ddt - dT(qq, qqd)[0]
 
     R = lagrange(None, q, qd, qdd) - _pullback(topo, bm, q, A, topo.n_slots).reshape(-1)
-    JT = phi_q(model, no_motion(topo), q, 0.0).T
+    J = phi_q(model, no_motion(topo), q, 0.0)
+    JT = J.T
     lam = jnp.linalg.lstsq(JT, -R)[0]
     residual = jnp.max(jnp.abs(JT @ lam + R))
+    error = _multiplier_error(model, JT @ lam + R, jnp.sum(jnp.abs(J) / row_scales(model)[:, None], axis=0), lam, -R)
+    pivot = dense_singularity(model, J)[1]
     # Expanded system: each body on its own copies.
     ex = expansion(topo)
     gather = ex.source[:-1]
@@ -264,18 +282,28 @@ def _dense_frame(model: Model, inertia, loads, gravity, q, qd, qdd, f, p, n):
     force = jnp.sum(jnp.where((ex.distal & ex.is_point)[..., None], Qc, 0.0), axis=1)
     arm = jnp.where(ex.is_point[:, None], Xe[None] - c[:, None], Xe[None])
     moment = jnp.sum(jnp.where(ex.distal[..., None], jnp.cross(arm, Qc), 0.0), axis=1)
-    return lam, residual, force[:-1], moment[:-1], force[-1], moment[-1]
+    return lam, residual, error, pivot, force[:-1], moment[:-1], force[-1], moment[-1]
+
+
+def _multiplier_error(model: Model, residual, column_norms, lam, b):
+    """Backward error of ``Φ_qᵀ λ = b`` scaled as ``Φ̃ᵀ (s λ) = c b`` (``Φ̃ = diag(1/s) Φ_q
+    diag(c)``, `row_scales`, `coordinate_scales`: the same in any unit of length);
+    `column_norms` ``Σ_r |Φ_q,rc|/s_r`` `(n,)`."""
+    c = coordinate_scales(model)
+    return backward_error(c * residual, jnp.max(c * column_norms), row_scales(model) * lam, c * b)
 
 
 def dynamics_frame(model: Model, inertia: BodyInertia, loads: Loads, gravity, q, qd, qdd, *, method: str):
-    """One frame: ``(λ, residual, reaction forces, reaction moments, base force, base moment)``;
-    `loads` holds that frame's `(L, 3)` arrays."""
+    """One frame: ``(λ, residual, backward error, pivot, reaction forces, reaction moments, base
+    force, base moment)`` (see `InverseDynamics`); `loads` holds that frame's `(L, 3)` arrays."""
     frame = _tree_frame if method == "tree" else _dense_frame
     return frame(model, inertia, loads, gravity, q, qd, qdd, loads.force, loads.point, loads.moment)
 
 
-def _result(topology: Topology, method: str, t, lam, res, rf, rm, bf, bmom) -> InverseDynamics:
-    return InverseDynamics(topology, method, t, lam, res, -lam[:, len(topology.dot_rows) :], rf, rm, bf, bmom)
+def _result(topology: Topology, method: str, t, lam, res, error, pivot, rf, rm, bf, bmom, flagged,
+            issues=()) -> InverseDynamics:
+    return InverseDynamics(topology, method, t, lam, res, -lam[:, len(topology.dot_rows) :], rf, rm, bf, bmom, error,
+                           pivot, flagged, issues)  # fmt: skip
 
 
 def trial_dynamics(model: Model, inertia: BodyInertia, loads: Loads, gravity, t, q, qd, qdd, method: str):
@@ -283,7 +311,8 @@ def trial_dynamics(model: Model, inertia: BodyInertia, loads: Loads, gravity, t,
     differentiate through it: `gaitjax.fitting`); the arrays are JAX arrays `(T, …)`."""
     frame = partial(dynamics_frame, model, inertia, gravity=gravity, method=method)
     out = jax.vmap(lambda L, a, b, c: frame(L, q=a, qd=b, qdd=c))(loads, q, qd, qdd)
-    return _result(model.topology, method, t, *out)
+    flagged = (out[2] > CHECK_TOL) | (jnp.min(out[3], axis=1) < SINGULAR)
+    return _result(model.topology, method, t, *out, flagged)
 
 
 def _program_frame(consts, frame, method):
@@ -339,6 +368,7 @@ def inverse_dynamics(
     *,
     gravity=(0.0, -9.81, 0.0),
     method: str = "auto",
+    throw: bool = True,
 ) -> InverseDynamics:
     """Multipliers, net moments, reactions and base residuals at every frame.
 
@@ -351,6 +381,9 @@ def inverse_dynamics(
     - `gravity`: lab acceleration of gravity (m/s²); default ``−9.81`` along lab y.
     - `method`: ``auto`` (``tree`` where the model is an open tree, else ``dense``), ``tree``
       or ``dense``.
+    - `throw`: raise `FlaggedFramesError` naming the frames whose multipliers fail their check
+      (``Φ_qᵀ λ`` off its right-hand side by more than `CHECK_TOL` in backward error, or a body
+      block near singular: docs/method.md §12); ``False``: return them flagged.
 
     **Returns:** `InverseDynamics`.
     """
@@ -358,7 +391,13 @@ def inverse_dynamics(
     method, g = _resolve(model.topology, method), _gravity(gravity)
     frames = (kinematics.q, kinematics.qd, kinematics.qdd, replace(loads, names=()))
     out = _PROGRAM((model, inertia.numpy(), g), frames, method=method)
-    return _result(model.topology, method, np.asarray(kinematics.t), *out)
+    error, pivot = out[2], out[3]
+    fix = ("Inverse dynamics at a singular pose, or of kinematics off the constraints, has no unique answer: check "
+           "the kinematics at those frames (consistent_kinematics flags them), or trim them.")
+    checks = [Check("Φ_qᵀ λ = g − M q̈ − … does not hold", "backward error", error, CHECK_TOL, fix),
+              *singularity_checks(model.topology, pivot, np.ones((len(error), 0)), fix)]  # fmt: skip
+    flagged, issues = enforce("inverse_dynamics", checks, throw)
+    return _result(model.topology, method, np.asarray(kinematics.t), *out, flagged, issues)
 
 
 def prepare_programs(model: Model, inertia: BodyInertia, loads: Loads | None = None, *, method: str = "auto") -> None:

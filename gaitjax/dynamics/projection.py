@@ -29,6 +29,7 @@ Two paths, as in `gaitjax.kinematics.solve`:
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
@@ -36,23 +37,58 @@ import jax.scipy.linalg as jsl
 import numpy as np
 
 from ..kinematics import Kinematics
-from ..kinematics.constraints import driver_values, gamma, no_motion, phi_q
+from ..kinematics.checks import CHECK_TOL, Check, backward_error, enforce, singularity_checks
+from ..kinematics.constraints import coordinate_scales, driver_values, gamma, no_motion, phi, phi_q, row_scales
 from ..kinematics.measure import frame_ranges
-from ..kinematics.solve import _linear_solver, resolve_method
+from ..kinematics.solve import dense_singularity, linear_solver, resolve_method
 from ..model import Model
 from ..programs import FrameProgram, chunk_by_method
 from .inertia import BodyInertia
 from .mass import body_mass_matrices, mass_matrix
 
-__all__ = ["mass_orthogonal_kinematics", "prepare_programs", "projection_frame"]
+__all__ = ["ProjectedKinematics", "mass_orthogonal_kinematics", "prepare_programs", "projection_frame"]
+
+
+@dataclass(frozen=True)
+class ProjectedKinematics(Kinematics):
+    """`mass_orthogonal_kinematics`' result and its self-checks (docs/method.md §12), per frame.
+
+    **Fields** (besides `Kinematics`'): `input_error` `(T,)` ``max_r |Φᴿ_r|/s_r`` of the given
+    positions (`row_scales`); `velocity_error`, `acceleration_error` `(T,)` the backward errors
+    of ``Φᴿ_q q̇ = 0``, ``Φᴿ_q q̈ = γᴿ``; `pivot` `(T, B)` each body's smallest relative pivot
+    (the drivers held at ``q``); `flagged` `(T,)` frames failing any check; `issues` a sentence
+    per failed check."""
+
+    input_error: jax.Array
+    velocity_error: jax.Array
+    acceleration_error: jax.Array
+    pivot: jax.Array
+    flagged: jax.Array
+    issues: tuple[str, ...] = ()
+
+
+jax.tree_util.register_dataclass(
+    ProjectedKinematics,
+    data_fields=["t", "q", "qd", "qdd", "input_error", "velocity_error", "acceleration_error", "pivot", "flagged"],
+    meta_fields=["topology", "issues"],
+)
+
+
+def _rigid_error(model: Model, q, t):
+    """``max_r |Φᴿ_r(q)|/s_r`` over the rigid-body rows."""
+    rows = len(model.topology.dot_rows)
+    return jnp.max(jnp.abs(phi(model, no_motion(model.topology), q, t)[:rows]) / row_scales(model)[:rows])
 
 
 def _dense_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
-    """One frame by the dense formula: the projected ``q̇`` and ``q̈``."""
+    """One frame by the dense formula: the projected ``q̇``, ``q̈`` and the checks (see
+    `projection_frame`)."""
     topo = model.topology
     rows = len(topo.dot_rows)
     motion = no_motion(topo)  # the rigid-body rows do not depend on the drivers
-    A = phi_q(model, motion, q, t)[:rows]
+    theta = driver_values(model, q)
+    J = phi_q(model, lambda s: theta, q, t)  # the drivers held where q has them: square
+    A = J[:rows]
     M = mass_matrix(model, inertia, q)
     W = M + 1e-9 * jnp.trace(M) / M.shape[0] * jnp.eye(M.shape[0])
     WiAt = jsl.cho_solve(jsl.cho_factor(W), A.T)
@@ -62,16 +98,26 @@ def _dense_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
         return x - WiAt @ jsl.cho_solve(S, A @ x - b)
 
     qd = project(qd_ref, jnp.zeros(rows))
-    return qd, project(qdd_ref, gamma(model, motion, q, qd, t)[:rows])
+    g = gamma(model, motion, q, qd, t)[:rows]
+    qdd = project(qdd_ref, g)
+    s, c = row_scales(model)[:rows], coordinate_scales(model)
+    norm = jnp.max(jnp.abs(A) @ c / s)
+
+    def error(x, b):  # scaled as in gaitjax.kinematics.checks
+        return backward_error((A @ x - b) / s, norm, x / c, b / s)
+
+    return (qd, qdd, _rigid_error(model, q, t), error(qd, jnp.zeros(rows)), error(qdd, g),
+            dense_singularity(model, J)[1])
 
 
 def _tree_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
-    """One frame through the driver rates (module docstring): the projected ``q̇`` and ``q̈``."""
+    """One frame through the driver rates (module docstring): the projected ``q̇``, ``q̈`` and
+    the checks (see `projection_frame`)."""
     topo = model.topology
     rows, n = len(topo.dot_rows), topo.n_coordinates
     theta = driver_values(model, q)
     motion = lambda s: theta  # noqa: E731  (the drivers held where q has them: Φ_q square at q)
-    factor, solve = _linear_solver(model, motion, "tree")
+    factor, solve, error = linear_solver(model, motion, "tree")
     _, fac = factor(q, t)
     N = jax.vmap(lambda e: solve(fac, e), out_axes=1)(jnp.eye(n)[rows:])  # (n, n_dof): Φ_q N = [0; I]
     mats = body_mass_matrices(model, inertia, q).values()
@@ -89,11 +135,17 @@ def _tree_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
         return x0 + N @ jsl.cho_solve(gram, WN.T @ (x_ref - x0))
 
     qd = project(qd_ref, jnp.zeros(rows))
-    return qd, project(qdd_ref, gamma(model, motion, q, qd, t)[:rows])
+    g = gamma(model, motion, q, qd, t)[:rows]
+    qdd = project(qdd_ref, g)
+    zero = jnp.zeros(n - rows)
+    return (qd, qdd, _rigid_error(model, q, t), error(fac, qd, jnp.zeros(n), rows),
+            error(fac, qdd, jnp.concatenate([g, zero]), rows), fac.pivot)
 
 
 def projection_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t, *, method: str):
-    """One frame: the projected ``(q̇, q̈)`` by the ``tree`` or the ``dense`` path."""
+    """One frame by the ``tree`` or the ``dense`` path: the projected ``(q̇, q̈)``, then the
+    checks of `ProjectedKinematics`: ``max_r |Φᴿ_r(q)|/s_r``, the backward errors of
+    ``Φᴿ_q q̇ = 0`` and ``Φᴿ_q q̈ = γᴿ``, and the pivots `(B,)`."""
     frame = _tree_frame if method == "tree" else _dense_frame
     return frame(model, inertia, q, qd_ref, qdd_ref, t)
 
@@ -112,7 +164,7 @@ def prepare_programs(model: Model, inertia: BodyInertia, *, method: str = "auto"
 
 
 def mass_orthogonal_kinematics(model: Model, inertia: BodyInertia, positions, reference, *,
-                               method: str = "auto") -> Kinematics:
+                               method: str = "auto", throw: bool = True) -> ProjectedKinematics:
     """Consistent velocities and accelerations at consistent positions, nearest a reference's.
 
     **Arguments:**
@@ -122,8 +174,12 @@ def mass_orthogonal_kinematics(model: Model, inertia: BodyInertia, positions, re
     - `reference`: anything with `qd`, `qdd` `(T, n)` at the same times (e.g. the spline
       derivatives of the measured coordinates, `spline_kinematics`).
     - `method`: ``auto`` (``tree`` where the model is an open tree), ``tree`` or ``dense``.
+    - `throw`: raise `FlaggedFramesError` naming the frames that fail a check — positions off
+      the rigid-body rows by more than `CHECK_TOL` (``max_r |Φᴿ_r|/s_r``), a projected ``q̇`` or
+      ``q̈`` off its equations by more than `CHECK_TOL` in backward error, a body block near
+      singular (docs/method.md §12); ``False``: return them flagged.
 
-    **Returns:** `Kinematics` with `positions`' ``q`` and the projected ``q̇``, ``q̈``
+    **Returns:** `ProjectedKinematics` with `positions`' ``q`` and the projected ``q̇``, ``q̈``
     (``Φᴿ_q q̇ = 0`` and ``Φᴿ_q q̈ = γᴿ`` to rounding).
     """
     topo = model.topology
@@ -138,10 +194,21 @@ def mass_orthogonal_kinematics(model: Model, inertia: BodyInertia, positions, re
     if hasattr(reference, "t") and not np.allclose(np.asarray(reference.t), t, rtol=0.0, atol=1e-9):
         raise ValueError("positions and reference are at different times; resample one to the other's")
     inertia = inertia.numpy()
-    qd, qdd = _PROGRAM((model, inertia), (q, qd_ref, qdd_ref, t), method=resolve_method(topo, method))
+    qd, qdd, input_error, v_error, a_error, pivot = _PROGRAM((model, inertia), (q, qd_ref, qdd_ref, t),
+                                                             method=resolve_method(topo, method))  # fmt: skip
     bad = np.nonzero(~(np.isfinite(np.asarray(qd)).all(axis=1) & np.isfinite(np.asarray(qdd)).all(axis=1)))[0]
     if bad.size:
         raise ValueError(f"the mass-orthogonal projection failed at frames {frame_ranges(bad)} (a singular metric "
                          "on the constraint set: bodies without mass on a free degree of freedom, or a singular "
                          "driver at those poses); give those bodies mass, or use the drivers' derivatives")
-    return Kinematics(topo, t, q, qd, qdd)
+    fix = "Check those frames for a joint at a singular pose, or trim them."
+    checks = [
+        Check("the positions are off the rigid-body constraints", "max|Φᴿ_r|/s_r", input_error, CHECK_TOL,
+              "Give positions that satisfy them: consistent_kinematics' (spline_kinematics' are the measured "
+              "coordinates, which do not)."),
+        Check("Φᴿ_q q̇ = 0 does not hold", "backward error", v_error, CHECK_TOL, fix),
+        Check("Φᴿ_q q̈ = γᴿ does not hold", "backward error", a_error, CHECK_TOL, fix),
+        *singularity_checks(topo, pivot, np.ones((len(t), 0)), fix),
+    ]
+    flagged, issues = enforce("mass_orthogonal_kinematics", checks, throw)
+    return ProjectedKinematics(topo, t, q, qd, qdd, input_error, v_error, a_error, pivot, flagged, issues)

@@ -26,11 +26,14 @@ __all__ = ["Layout", "layout"]
 class Block:
     """Bodies of one depth whose diagonal blocks are ``3C × 3C``: `rows` `(nb, 3C)`,
     `cols` `(nb, C)` owned slots, `local` `(nb, 3C, SLOTS_PER_ROW)` block column of each row
-    slot (−1: a slot owned nearer the base)."""
+    slot (−1: a slot owned nearer the base), `bodies` `(nb,)`, `points` `(nb, 3C)` whether each
+    block column is a point coordinate."""
 
     rows: np.ndarray
     cols: np.ndarray
     local: np.ndarray
+    bodies: np.ndarray
+    points: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -76,10 +79,10 @@ def _blocks(topology: Topology) -> tuple[Block, ...] | None:
         return None
     slots = row_slots(topology)
     blocks = []
-    for _, (rows, cols) in sorted(owned.items(), reverse=True):
+    for _, (rows, cols, bodies) in sorted(owned.items(), reverse=True):
         local = np.full(rows.shape + (slots.shape[1],), -1, dtype=np.int32)
         for i in range(len(rows)):
             for c, s in enumerate(cols[i]):
                 local[i][slots[rows[i]] == s] = c
-        blocks.append(Block(rows, cols, local))
+        blocks.append(Block(rows, cols, local, bodies, np.repeat(cols < topology.n_points, 3, axis=1)))
     return tuple(blocks)

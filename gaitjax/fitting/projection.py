@@ -23,8 +23,8 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
-from ..kinematics.constraints import gamma, nu, phi
-from ..kinematics.solve import _linear_solver, solve_frame
+from ..kinematics.constraints import gamma, nu, phi, row_scales
+from ..kinematics.solve import linear_solver, solve_frame
 from ..model import Model
 
 __all__ = ["project", "project_unrolled", "frame_kinematics"]
@@ -47,10 +47,11 @@ def project(model: Model, theta: jax.Array, q0: jax.Array, method: str, tol: flo
     - `method`: ``tree`` or ``dense`` (see `gaitjax.kinematics.solve`); `tol`, `max_iter` as
       in `solve_frame`.
 
-    **Returns:** ``(q*, max|Φ(q*)|)``; the second output has no derivative.
+    **Returns:** ``(q*, max_r |Φ_r(q*)|/s_r)`` (`row_scales`: converged when ``≤ tol``); the
+    second output has no derivative.
     """
     sol = solve_frame(model, _held(theta), q0, jnp.zeros(()), method=method, tol=tol, max_iter=max_iter)
-    return sol.q, sol.phi_max  # XLA drops the unused velocity and acceleration solves
+    return sol.q, sol.phi_relative  # XLA drops the unused velocity and acceleration solves
 
 
 @project.defjvp
@@ -58,7 +59,7 @@ def _project_jvp(method, tol, max_iter, primals, tangents):
     model, theta, q0 = primals
     d_model, d_theta, _ = tangents  # the root does not move with the starting point
     q, err = project(model, theta, q0, method, tol, max_iter)
-    factor, solve = _linear_solver(model, _held(theta), method)
+    factor, solve, _ = linear_solver(model, _held(theta), method)
     _, fac = factor(q, jnp.zeros(()))
     _, d_phi = jax.jvp(lambda m, th: phi(m, _held(th), q, 0.0), (model, theta), (d_model, d_theta))
     return (q, err), (solve(fac, -d_phi), jnp.zeros_like(err))
@@ -67,16 +68,16 @@ def _project_jvp(method, tol, max_iter, primals, tangents):
 def project_unrolled(model: Model, theta: jax.Array, q0: jax.Array, method: str, steps: int):
     """`steps` Newton–Raphson steps from `q0`, differentiated through every step (`lax.scan`).
 
-    **Returns:** ``(q, max|Φ(q)|)`` like `project`.
+    **Returns:** ``(q, max_r |Φ_r(q)|/s_r)`` like `project`.
     """
-    factor, solve = _linear_solver(model, _held(theta), method)
+    factor, solve, _ = linear_solver(model, _held(theta), method)
 
     def step(q, _):
         values, fac = factor(q, jnp.zeros(()))
         return q - solve(fac, values), None
 
     q, _ = jax.lax.scan(step, q0, None, length=steps)
-    return q, jnp.max(jnp.abs(phi(model, _held(theta), q, 0.0)))
+    return q, jnp.max(jnp.abs(phi(model, _held(theta), q, 0.0)) / row_scales(model))
 
 
 def frame_kinematics(model: Model, theta: jax.Array, q0: jax.Array, *, method: str, tol: float, max_iter: int,
@@ -88,7 +89,7 @@ def frame_kinematics(model: Model, theta: jax.Array, q0: jax.Array, *, method: s
     - `unrolled`: if positive, `project_unrolled` with that many steps instead of `project`.
     - `rates`: ``(θ̇, θ̈)`` of the drivers at this frame; ``None``: positions only.
 
-    **Returns:** ``(q, q̇, q̈, max|Φ|)``; ``q̇``, ``q̈`` are ``None`` without `rates`.
+    **Returns:** ``(q, q̇, q̈, max_r |Φ_r|/s_r)``; ``q̇``, ``q̈`` are ``None`` without `rates`.
     """
     if unrolled:
         q, err = project_unrolled(model, theta, q0, method, unrolled)
@@ -101,7 +102,7 @@ def frame_kinematics(model: Model, theta: jax.Array, q0: jax.Array, *, method: s
     def motion(s):  # θ's Taylor polynomial about this frame (s = 0): all ν and γ need
         return theta + s * theta_d + 0.5 * s**2 * theta_dd
 
-    factor, solve = _linear_solver(model, motion, method)
+    factor, solve, _ = linear_solver(model, motion, method)
     s = jnp.zeros(())
     _, fac = factor(q, s)
     qd = solve(fac, nu(model, motion, q, s))

@@ -22,11 +22,11 @@ import numpy as np
 from ..model import Model, ModelError, Topology
 from ..programs import FrameProgram, chunk_by_method
 from ..signal.spline import CubicSpline, interpolate
+from .checks import CHECK_TOL, Check, FlaggedFramesError, enforce, singularity_checks
 from .constraints import driver_values, no_motion, phi_q
 from .measure import (
     check_times,
     check_vectors,
-    frame_ranges,
     measured_coordinates,
     model_from_coordinates,
     require_x64,
@@ -47,8 +47,10 @@ __all__ = [
 ]
 
 
-class ProjectionError(RuntimeError):
-    """Frames where Newton–Raphson did not reach the tolerance."""
+class ProjectionError(FlaggedFramesError):
+    """Frames where the projection or the velocity and acceleration solves failed their
+    checks (docs/method.md §12): Newton–Raphson short of the tolerance, ``Φ_q q̇ = ν`` or
+    ``Φ_q q̈ = γ`` not holding, or a pose near a singular one."""
 
 
 @dataclass(frozen=True)
@@ -72,9 +74,15 @@ class KinematicsSolution(Kinematics):
     """Consistent kinematics and how the projection went, per frame.
 
     **Fields** (besides `Kinematics`'): `phi_initial`/`phi_max` `(T,)` max|Φ| at the measured
-    and the projected coordinates; `iterations` `(T,)`; `converged` `(T,)` bool; `motion` the
-    spline ``θ(t)`` of the driver histories; `vector_fallback` `(T, V)` frames whose measured
-    unit vector came from interpolation (degenerate recipe)."""
+    and the projected coordinates (mixed units: m², m, rad); `phi_relative` `(T,)`
+    ``max_r |Φ_r|/s_r`` at the projected ones (`row_scales`: a pure number); `iterations`
+    `(T,)`; `converged` `(T,)` bool (``phi_relative ≤ tol``); `motion` the spline ``θ(t)`` of the
+    driver histories; `vector_fallback` `(T, V)` frames whose measured unit vector came from
+    interpolation (degenerate recipe). Self-checks (docs/method.md §12): `velocity_error`,
+    `acceleration_error` `(T,)` the backward errors of ``Φ_q q̇ = ν``, ``Φ_q q̈ = γ``; `pivot`
+    `(T, B)` each body's smallest relative pivot; `conditioning` `(T, n_dof)` each driver's
+    distance from its singular poses; `flagged` `(T,)` the frames failing any check (not
+    converged included); `issues` a sentence per failed check."""
 
     phi_initial: jax.Array
     phi_max: jax.Array
@@ -82,14 +90,22 @@ class KinematicsSolution(Kinematics):
     converged: jax.Array
     motion: CubicSpline
     vector_fallback: jax.Array
+    phi_relative: jax.Array
+    velocity_error: jax.Array
+    acceleration_error: jax.Array
+    pivot: jax.Array
+    conditioning: jax.Array
+    flagged: jax.Array
+    issues: tuple[str, ...] = ()
 
 
 jax.tree_util.register_dataclass(Kinematics, data_fields=["t", "q", "qd", "qdd"], meta_fields=["topology"])
 jax.tree_util.register_dataclass(
     KinematicsSolution,
     data_fields=["t", "q", "qd", "qdd", "phi_initial", "phi_max", "iterations", "converged", "motion",
-                 "vector_fallback"],
-    meta_fields=["topology"],
+                 "vector_fallback", "phi_relative", "velocity_error", "acceleration_error", "pivot", "conditioning",
+                 "flagged"],
+    meta_fields=["topology", "issues"],
 )
 
 
@@ -188,7 +204,8 @@ def _projection_frame(model: Model, frame, *, method: str, tol: float, max_iter:
     q0, t, theta, theta_d, theta_dd = frame
     motion = lambda s: theta + (s - t) * (theta_d + 0.5 * (s - t) * theta_dd)  # noqa: E731
     fs = solve_frame(model, motion, q0, t, method=method, tol=tol, max_iter=max_iter)
-    return fs.q, fs.qd, fs.qdd, fs.phi_initial, fs.phi_max, fs.iterations
+    return (fs.q, fs.qd, fs.qdd, fs.phi_initial, fs.phi_max, fs.iterations, fs.phi_relative, fs.velocity_error,
+            fs.acceleration_error, fs.pivot, fs.conditioning)  # fmt: skip
 
 
 _PROJECTION = FrameProgram("consistent_kinematics", _projection_frame, chunk=chunk_by_method)
@@ -234,8 +251,13 @@ def consistent_kinematics(
       of the model given here by name are used instead of their recipes.
     - `t`: `(T,)` strictly increasing times (s).
     - `method`: ``auto`` (tree where possible), ``tree`` or ``dense`` (see `solve`).
-    - `tol`: stop and converged when max|Φ| ≤ `tol`. `max_iter`: Newton iterations per frame.
-    - `throw`: raise `ProjectionError` naming unconverged frames (else only flag them).
+    - `tol`: stop and converged when ``max_r |Φ_r|/s_r ≤ tol`` (`row_scales`: the rigid rows
+      relative to their lengths, so the same in mm as in m). `max_iter`: Newton iterations per
+      frame.
+    - `throw`: raise `ProjectionError` naming the frames that fail a check (unconverged, a
+      velocity or acceleration solve off by more than `CHECK_TOL` in backward error, a body
+      block or a driver near a singular pose: docs/method.md §12); ``False``: return them
+      flagged (`flagged`, `issues`).
 
     **Returns:** a `KinematicsSolution`.
 
@@ -249,20 +271,22 @@ def consistent_kinematics(
     q_measured = X.reshape(X.shape[0], -1)
     motion, theta, theta_d, theta_dd = driver_motion(model, q_measured, t)
     frames = (q_measured, t, theta, theta_d, theta_dd)
-    q, qd, qdd, phi_initial, phi_max, iterations = _PROJECTION(model, frames, method=method, tol=tol,
-                                                               max_iter=max_iter)  # fmt: skip
+    out = _PROJECTION(model, frames, method=method, tol=tol, max_iter=max_iter)
+    q, qd, qdd, phi_initial, phi_max, iterations, phi_relative, v_error, a_error, pivot, conditioning = out
     finite = np.isfinite(q).all(1) & np.isfinite(qd).all(1) & np.isfinite(qdd).all(1)
-    sol = KinematicsSolution(topo, t, q, qd, qdd, phi_initial, phi_max, iterations, (phi_max <= tol) & finite,
-                             motion, fallback)  # fmt: skip
-    bad = np.nonzero(~np.asarray(sol.converged))[0]
-    if throw and bad.size:
-        worst = np.nanmax(np.where(np.isfinite(sol.phi_max), sol.phi_max, np.inf)[bad])
-        raise ProjectionError(
-            f"the projection did not converge at frames {frame_ranges(bad)} (of {len(t)}; "
-            f"worst max|Φ| = {worst:.3g} > tol = {tol:g}). Check those frames for mislabelled or "
-            "jumping markers, or raise max_iter; pass throw=False to keep the flagged result"
-        )
-    return sol
+    converged = (phi_relative <= tol) & finite
+    singular = ("Check those frames for a joint at a singular pose (a driver's vector along its axis, the base at "
+                "gimbal lock), or choose other reference vectors or base sequence.")  # fmt: skip
+    checks = [
+        Check("the projection did not converge", "max|Φ_r|/s_r", np.where(finite, phi_relative, np.nan), tol,
+              "Check those frames for mislabelled or jumping markers, or raise max_iter."),
+        Check("Φ_q q̇ = ν does not hold", "backward error", v_error, CHECK_TOL, singular),
+        Check("Φ_q q̈ = γ does not hold", "backward error", a_error, CHECK_TOL, singular),
+        *singularity_checks(topo, pivot, conditioning, singular),
+    ]
+    flagged, issues = enforce("consistent_kinematics", checks, throw, ProjectionError)
+    return KinematicsSolution(topo, t, q, qd, qdd, phi_initial, phi_max, iterations, converged, motion, fallback,
+                              phi_relative, v_error, a_error, pivot, conditioning, flagged, issues)  # fmt: skip
 
 
 def spline_kinematics(topology: Topology, points: Mapping[str, np.ndarray], t) -> Kinematics:

@@ -31,6 +31,10 @@ __all__ = [
     "row_slots",
     "local_jacobian",
     "SLOTS_PER_ROW",
+    "length_scale",
+    "row_scales",
+    "coordinate_scales",
+    "driver_conditioning",
 ]
 
 SLOTS_PER_ROW = 6  # the widest row (an angle driver: axis, from, to)
@@ -177,3 +181,62 @@ def local_jacobian(model: Model, motion: Motion, q: jax.Array, t: jax.Array):
         values.append(v)
         grads.append(jnp.pad(g, ((0, 0), (0, SLOTS_PER_ROW - slots.shape[1]), (0, 0))))
     return jnp.concatenate(values), jnp.concatenate(grads)
+
+
+# ---------------------------------------------------------------------- scales (docs/method.md §12)
+def length_scale(model: Model) -> jax.Array:
+    """The model's length ``ℓ``: the RMS of its segment lengths (1 without segments)."""
+    if not len(model.topology.segments):
+        return jnp.ones(())
+    return jnp.sqrt(jnp.mean(jnp.asarray(model.lengths) ** 2))
+
+
+def row_scales(model: Model) -> jax.Array:
+    """``s`` `(m,)`: the size of each row of ``Φ``, so that ``Φ_r / s_r`` is a pure number in
+    any unit of length. Rigid rows ``v·w − |v||w| cos θ``: ``L_v L_w`` (1 for a unit vector);
+    angle and orientation drivers: 1 (rad); position drivers: ``ℓ`` (`length_scale`)."""
+    topo = model.topology
+    arr = topo.dot_arrays
+    length = jnp.concatenate([jnp.asarray(model.lengths, jnp.float64), jnp.ones(1)])
+    kinds = np.array([d.kind for d in topo.drivers])
+    drivers = jnp.where(jnp.asarray(kinds == "position"), length_scale(model), 1.0) if len(kinds) else jnp.zeros(0)
+    return jnp.concatenate([length[arr["length_v"]] * length[arr["length_w"]], drivers])
+
+
+def coordinate_scales(model: Model) -> jax.Array:
+    """`(n,)`: ``ℓ`` for point coordinates, 1 for unit-vector coordinates: ``q / c`` is a pure
+    number, and so are the entries of ``diag(1/s) Φ_q diag(c)``."""
+    topo = model.topology
+    return jnp.concatenate([jnp.full(3 * topo.n_points, length_scale(model)), jnp.ones(3 * topo.n_vectors)])
+
+
+def driver_conditioning(model: Model, q: jax.Array) -> jax.Array:
+    """How far each driver is from its singular poses, `(n_dof,)` in ``[0, 1]`` (0: singular).
+
+    Angle drivers: ``min(|v × â|/|v|, |w × â|/|w|)``, the sines of the angles of ``v`` and ``w``
+    to the axis (an angle about ``â`` is undefined when either lies along it). Orientation
+    drivers: ``min(|b₁ × b₂|/(|b₁||b₂|), cos β)``, the base frame's basis and the distance from
+    gimbal lock of its Cardan sequence. Position drivers: 1."""
+    topo = model.topology
+    Xz = _slots(q.reshape(-1, 3))
+    out = jnp.ones(topo.n_dof)
+
+    def sine(a, v):
+        return jnp.linalg.norm(jnp.cross(a, v)) / (jnp.linalg.norm(a) * jnp.linalg.norm(v))
+
+    rows, slots, _ = topo.driver_arrays("angle")
+    if len(rows):
+        x = Xz[slots]  # (k, 6, 3)
+        a, v, w = x[:, 1] - x[:, 0], x[:, 3] - x[:, 2], x[:, 5] - x[:, 4]
+        out = out.at[rows].set(jnp.minimum(jax.vmap(sine)(a, v), jax.vmap(sine)(a, w)))
+    rows, slots, _ = topo.driver_arrays("orientation")
+    if len(rows):
+        i, j, _ = topo.sequence
+
+        def orientation(x):
+            b1, b2 = x[1] - x[0], x[3] - x[2]
+            R = base_frame(b1, b2, topo.frame)
+            return jnp.minimum(sine(b1, b2), jnp.sqrt(R[i, i] ** 2 + R[i, j] ** 2))
+
+        out = out.at[rows].set(jax.vmap(orientation)(Xz[slots]))
+    return out

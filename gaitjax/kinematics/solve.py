@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -22,9 +23,12 @@ import numpy as np
 from jax import lax
 
 from ..model import Model, Topology
-from .constraints import Motion, gamma, local_jacobian, nu, phi, phi_q, row_slots
+from .checks import backward_error
+from .constraints import (Motion, coordinate_scales, driver_conditioning, gamma, length_scale, local_jacobian, nu, phi,
+                          phi_q, row_scales, row_slots)
 
-__all__ = ["FrameSolution", "solve_frame", "tree_structure", "TreeStructure"]
+__all__ = ["Factorization", "FrameSolution", "block_inverses", "dense_singularity", "linear_solver", "owned_blocks",
+           "slot_bodies", "small_inverse", "solve_frame", "tree_structure", "TreeStructure"]
 
 
 @dataclass(frozen=True)
@@ -33,11 +37,14 @@ class _Group:
 
     `rows` `(nb, 3C)`: their constraint rows. `own` `(nb, 3C, S, C)`: one-hot, which owned slot
     each row slot is (all zero for slots of nearer bodies). `known` `(nb, 3C, S)`: where to find
-    each row slot in the solution so far (0: the zero row, for own and zero slots)."""
+    each row slot in the solution so far (0: the zero row, for own and zero slots). `bodies`
+    `(nb,)`; `points` `(nb, 3C)`: whether each block column is a point coordinate."""
 
     rows: np.ndarray
     own: np.ndarray
     known: np.ndarray
+    bodies: np.ndarray
+    points: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -81,10 +88,11 @@ def ownership(topology: Topology) -> tuple[np.ndarray, np.ndarray] | None:
     return owner, np.array(row_owner)
 
 
-def owned_blocks(topology: Topology) -> dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] | None:
-    """The diagonal blocks of ``Φ_q`` in the tree order: ``(depth, C)`` → ``(rows, slots)``,
-    `(nb, 3C)` and `(nb, C)`, of the bodies of that depth owning ``C`` slots each (`ownership`);
-    `None` when a body's block is not square (closed loops, redundant or missing rows)."""
+def owned_blocks(topology: Topology) -> dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] | None:
+    """The diagonal blocks of ``Φ_q`` in the tree order: ``(depth, C)`` → ``(rows, slots,
+    bodies)``, `(nb, 3C)`, `(nb, C)` and `(nb,)`, of the bodies of that depth owning ``C`` slots
+    each (`ownership`); `None` when a body's block is not square (closed loops, redundant or
+    missing rows)."""
     owned_by = ownership(topology)
     if owned_by is None:
         return None
@@ -96,8 +104,9 @@ def owned_blocks(topology: Topology) -> dict[tuple[int, int], tuple[np.ndarray, 
         if len(rows) != 3 * len(own):
             return None
         if len(own):
-            groups.setdefault((level[b], len(own)), []).append((rows, own))
-    return {key: (np.stack([r for r, _ in g]), np.stack([o for _, o in g])) for key, g in groups.items()}
+            groups.setdefault((level[b], len(own)), []).append((rows, own, b))
+    return {key: (np.stack([r for r, _, _ in g]), np.stack([o for _, o, _ in g]), np.array([b for *_, b in g]))
+            for key, g in groups.items()}
 
 
 @lru_cache(maxsize=64)
@@ -116,10 +125,11 @@ def tree_structure(topology: Topology) -> TreeStructure | None:
     levels = []
     for _, by_size in sorted(by_level.items()):
         groups, solved_here = [], []
-        for rows, owned in by_size:
+        for rows, owned, bodies in by_size:
             row_slot = slots[rows]  # (nb, 3C, S)
             own = (row_slot[..., None] == owned[:, None, None, :]).astype(np.float64)
-            groups.append(_Group(rows, own, position[row_slot]))  # sees nearer depths only
+            points = np.repeat(owned < topology.n_points, 3, axis=1)
+            groups.append(_Group(rows, own, position[row_slot], bodies, points))  # sees nearer depths only
             solved_here.append(owned.ravel())
         for owned in solved_here:
             position[owned] = filled + np.arange(len(owned))
@@ -129,49 +139,70 @@ def tree_structure(topology: Topology) -> TreeStructure | None:
 
 
 # ---------------------------------------------------------------------- tree linear algebra
-def small_inverse(A: jax.Array) -> jax.Array:
+def small_inverse(A: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Inverse of a batch of small matrices `(..., k, k)` by Gauss–Jordan elimination with
-    partial pivoting: elementwise work that XLA fuses across the batch, instead of one LAPACK
-    call per matrix."""
+    partial pivoting (elementwise work that XLA fuses across the batch, instead of one LAPACK
+    call per matrix), and the smallest pivot magnitude of each matrix `(...,)`: near zero for a
+    near-singular matrix whose rows have unit size (`block_inverses`)."""
     k = A.shape[-1]
     M = jnp.concatenate([A, jnp.broadcast_to(jnp.eye(k, dtype=A.dtype), A.shape)], axis=-1)
     idx = jnp.arange(k)
 
-    def eliminate(j, M):
+    def eliminate(j, state):
+        M, smallest = state
         column = lax.dynamic_index_in_dim(M, j, axis=-1, keepdims=False)
         p = jnp.argmax(jnp.where(idx >= j, jnp.abs(column), -1.0), axis=-1)
         row_p = jnp.take_along_axis(M, p[..., None, None], axis=-2)
         row_j = lax.dynamic_index_in_dim(M, j, axis=-2, keepdims=True)
         M = jnp.where((idx == p[..., None])[..., None], row_j, M)  # row p ← row j
-        pivot = row_p / lax.dynamic_index_in_dim(row_p, j, axis=-1, keepdims=True)
+        value = lax.dynamic_index_in_dim(row_p, j, axis=-1, keepdims=True)
+        pivot = row_p / value
         M = M - lax.dynamic_index_in_dim(M, j, axis=-1, keepdims=True) * pivot  # clear column j
-        return jnp.where((idx == j)[:, None], pivot, M)  # the scaled pivot row at j
+        return jnp.where((idx == j)[:, None], pivot, M), jnp.minimum(smallest, jnp.abs(value[..., 0, 0]))
 
-    return lax.fori_loop(0, k, eliminate, M)[..., k:]
+    M, smallest = lax.fori_loop(0, k, eliminate, (M, jnp.full(A.shape[:-2], jnp.inf, A.dtype)))
+    return M[..., k:], smallest
 
 
-def _tree_factor(struct: TreeStructure, grads: jax.Array):
-    """Per group: the rows' gradients on slots of nearer bodies, and the inverse diagonal
-    blocks (one batched `small_inverse` per block size, whatever the depth)."""
+def block_inverses(blocks: list[jax.Array], points: list[np.ndarray], length: jax.Array):
+    """Inverses of batches of square blocks ``D`` `(nb, k, k)` (one `small_inverse` per size
+    ``k``) and each block's smallest relative pivot `(nb,)`.
+
+    Each block is inverted as ``D̃ = diag(1/r) D diag(c)``: ``c = ℓ`` (`length`) on the point
+    columns (`points` `(nb, k)` bool) and 1 on the unit-vector ones, ``r`` each row's largest
+    entry of ``D diag(c)``. ``D̃`` is the same in any unit of length, its rows have unit size,
+    and its pivots are ~1 at a regular pose (0 at a singular one); ``D⁻¹ = diag(c) D̃⁻¹ diag(1/r)``.
+    **Returns:** ``(inverses, pivots)``, lists like `blocks`."""
+    inverses, pivots = [None] * len(blocks), [None] * len(blocks)
+    for size in sorted({D.shape[-1] for D in blocks}):
+        same = [i for i, D in enumerate(blocks) if D.shape[-1] == size]
+        c = jnp.where(np.concatenate([points[i] for i in same]), length, 1.0)  # (N, k)
+        D = jnp.concatenate([blocks[i] for i in same]) * c[:, None, :]
+        r = jnp.max(jnp.abs(D), axis=-1)
+        r = jnp.where(r > 0, r, 1.0)
+        inv, piv = small_inverse(D / r[..., None])
+        inv = c[:, :, None] * inv / r[:, None, :]
+        splits = np.cumsum([blocks[i].shape[0] for i in same])[:-1]
+        for i, part, p in zip(same, jnp.split(inv, splits), jnp.split(piv, splits), strict=True):
+            inverses[i], pivots[i] = part, p
+    return inverses, pivots
+
+
+def _tree_factor(model: Model, struct: TreeStructure, grads: jax.Array):
+    """Per group: the rows' gradients on slots of nearer bodies and the inverse diagonal
+    blocks (`block_inverses`); and each body's smallest relative pivot `(B,)` (1 for bodies
+    owning no slot)."""
     blocks = []
     for g in struct.groups:
         G = grads[g.rows]  # (nb, 3C, S, 3)
         D = jnp.einsum("brsk,brsc->brck", G, g.own).reshape(G.shape[0], G.shape[1], -1)
         blocks.append((G * (g.own.sum(-1) == 0)[..., None], D))
-    inverses = block_inverses([D for _, D in blocks])
-    return [(off, inv) for (off, _), inv in zip(blocks, inverses, strict=True)]
-
-
-def block_inverses(blocks: list[jax.Array]) -> list[jax.Array]:
-    """Inverses of batches of square blocks `(nb, k, k)`: one `small_inverse` per size `k`."""
-    inverses = [None] * len(blocks)
-    for size in sorted({D.shape[-1] for D in blocks}):
-        same = [i for i, D in enumerate(blocks) if D.shape[-1] == size]
-        inv = small_inverse(jnp.concatenate([blocks[i] for i in same]))
-        splits = np.cumsum([blocks[i].shape[0] for i in same])[:-1]
-        for i, part in zip(same, jnp.split(inv, splits), strict=True):
-            inverses[i] = part
-    return inverses
+    inverses, pivots = block_inverses([D for _, D in blocks], [g.points for g in struct.groups],
+                                      length_scale(model))  # fmt: skip
+    pivot = jnp.ones(len(model.topology.bodies), grads.dtype)
+    for g, p in zip(struct.groups, pivots, strict=True):
+        pivot = pivot.at[g.bodies].set(p)
+    return [(off, inv) for (off, _), inv in zip(blocks, inverses, strict=True)], pivot
 
 
 def _tree_solve(struct: TreeStructure, factors, rhs: jax.Array) -> jax.Array:
@@ -189,57 +220,142 @@ def _tree_solve(struct: TreeStructure, factors, rhs: jax.Array) -> jax.Array:
     return jnp.concatenate(solved[1:])[struct.order].reshape(-1)
 
 
+# ---------------------------------------------------------------------- dense linear algebra
+@lru_cache(maxsize=64)
+def slot_bodies(topology: Topology) -> np.ndarray:
+    """`(P+V,)`: the body nearest the base holding each slot (its owner on the tree path)."""
+    level = topology.body_levels
+    out = np.zeros(topology.n_slots, dtype=np.int32)
+    for b in sorted(range(len(topology.bodies)), key=lambda b: -level[b]):
+        body = topology.bodies[b]
+        out[list(body.points + (body.vector,))] = b
+    return out
+
+
+def dense_singularity(model: Model, J: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Pseudo-inverse of ``Φ_q`` `(m, n)` and how near singular it is, per body `(B,)`.
+
+    By the SVD of ``J̃ = diag(1/r) Φ_q diag(c)`` (``c``: `coordinate_scales`, ``r``: each row's
+    largest entry of ``Φ_q diag(c)``), the same in any unit of length: ``Φ_q⁺ = diag(c) J̃⁺
+    diag(1/r)``, singular values below ``10 max(m, n) ε σ₁`` dropped (`jnp.linalg.pinv`'s rule).
+    The smallest singular value ``σ_min`` of ``J̃``, whose rows have unit size, is the smallest
+    relative change of its rows that makes ``Φ_q`` singular (as a pivot of `block_inverses`);
+    it is reported at the body owning the coordinate that moves most in its right singular
+    vector (the motion the constraints no longer fix), 1 at the other bodies."""
+    c = coordinate_scales(model)
+    Jc = J * c
+    r = jnp.max(jnp.abs(Jc), axis=1)
+    r = jnp.where(r > 0, r, 1.0)
+    U, sv, Vt = jnp.linalg.svd(Jc / r[:, None], full_matrices=False)
+    keep = sv > 10.0 * max(J.shape) * jnp.finfo(J.dtype).eps * sv[0]
+    pinv = (Vt.T * jnp.where(keep, 1.0 / jnp.where(keep, sv, 1.0), 0.0)) @ U.T
+    body = jnp.asarray(slot_bodies(model.topology))[jnp.argmax(jnp.abs(Vt[-1])) // 3]
+    pivot = jnp.ones(len(model.topology.bodies), J.dtype).at[body].set(sv[-1])
+    return c[:, None] * pinv / r[None, :], pivot
+
+
 # ---------------------------------------------------------------------- one frame
+class Factorization(NamedTuple):
+    """``Φ_q`` at one pose: `jacobian` (its nonzeros `(m, S, 3)` on the tree path, the dense
+    matrix `(m, n)` on the dense one), `inverse` (the tree's inverse blocks, or ``Φ_q⁺``) and
+    `pivot` `(B,)`, each body's smallest relative pivot (`block_inverses`, `dense_singularity`)."""
+
+    jacobian: object
+    inverse: object
+    pivot: jax.Array
+
+
 @dataclass(frozen=True)
 class FrameSolution:
+    """One frame of `solve_frame`: `q`, `qd`, `qdd`; max|Φ| at the start (`phi_initial`) and at
+    the solution (`phi_max`), and ``max_r |Φ_r|/s_r`` there (`phi_relative`, `row_scales`);
+    `iterations`; the backward errors of ``Φ_q q̇ = ν`` (`velocity_error`) and ``Φ_q q̈ = γ``
+    (`acceleration_error`); `pivot` `(B,)` and `conditioning` `(n_dof,)`
+    (`driver_conditioning`) at the solution."""
+
     q: jax.Array
     qd: jax.Array
     qdd: jax.Array
-    phi_initial: jax.Array  # max|Φ| at the starting point
-    phi_max: jax.Array  # max|Φ| after projection
+    phi_initial: jax.Array
+    phi_max: jax.Array
+    phi_relative: jax.Array
     iterations: jax.Array
+    velocity_error: jax.Array
+    acceleration_error: jax.Array
+    pivot: jax.Array
+    conditioning: jax.Array
 
 
 jax.tree_util.register_dataclass(
-    FrameSolution, data_fields=["q", "qd", "qdd", "phi_initial", "phi_max", "iterations"], meta_fields=[]
+    FrameSolution,
+    data_fields=["q", "qd", "qdd", "phi_initial", "phi_max", "phi_relative", "iterations", "velocity_error",
+                 "acceleration_error", "pivot", "conditioning"],
+    meta_fields=[],
 )
 
 
-def _linear_solver(model: Model, motion: Motion, method: str):
-    """``(factor, solve)`` for ``Φ_q x = b``: `factor(q, t)` returns ``Φ(q, t)`` and the
-    factorization of ``Φ_q`` there; `solve(factorization, b)` returns ``x``."""
+def linear_solver(model: Model, motion: Motion, method: str):
+    """``(factor, solve, error)`` for ``Φ_q x = b``: `factor(q, t)` returns ``Φ(q, t)`` and the
+    `Factorization` of ``Φ_q`` there; `solve(factorization, b)` returns ``x``;
+    `error(factorization, x, b, rows=None)` the normwise backward error of ``x`` in the scaled
+    system (over the first `rows` rows: `gaitjax.kinematics.checks.backward_error`)."""
+    topo = model.topology
+    s, c = row_scales(model), coordinate_scales(model)
     if method == "tree":
-        struct = tree_structure(model.topology)
+        struct = tree_structure(topo)
+        slots = row_slots(topo)
 
         def factor(q, t):
             values, grads = local_jacobian(model, motion, q, t)
-            return values, _tree_factor(struct, grads)
+            factors, pivot = _tree_factor(model, struct, grads)
+            return values, Factorization(grads, factors, pivot)
 
         def solve(fac, b):
-            return _tree_solve(struct, fac, b)
+            return _tree_solve(struct, fac.inverse, b)
+
+        def products(fac, x):
+            def at_rows(v):  # the zero slot is no coordinate
+                return jnp.concatenate([v.reshape(-1, 3), jnp.zeros((1, 3), v.dtype)])[slots]
+
+            return (jnp.einsum("rsk,rsk->r", fac.jacobian, at_rows(x)),
+                    jnp.einsum("rsk,rsk->r", jnp.abs(fac.jacobian), at_rows(c)))  # fmt: skip
 
     else:
 
         def factor(q, t):
-            return phi(model, motion, q, t), jnp.linalg.pinv(phi_q(model, motion, q, t))
+            J = phi_q(model, motion, q, t)
+            return phi(model, motion, q, t), Factorization(J, *dense_singularity(model, J))
 
         def solve(fac, b):
-            return fac @ b
+            return fac.inverse @ b
 
-    return factor, solve
+        def products(fac, x):
+            return fac.jacobian @ x, jnp.abs(fac.jacobian) @ c
+
+    def error(fac, x, b, rows=None):
+        Ax, row_norms = products(fac, x)  # Φ_q x and Σ_c |Φ_q,rc| c_c
+        return backward_error(((Ax - b) / s)[:rows], jnp.max((row_norms / s)[:rows]), x / c, (b / s)[:rows])
+
+    return factor, solve, error
 
 
 def solve_frame(
     model: Model, motion: Motion, q0: jax.Array, t: jax.Array, *, method: str, tol: float, max_iter: int
 ) -> FrameSolution:
     """Project `q0` onto ``Φ(q, t) = 0`` (Newton–Raphson, least squares), then solve for
-    ``q̇`` and ``q̈`` with the factorization of ``Φ_q`` at the solution.
+    ``q̇`` and ``q̈`` with the factorization of ``Φ_q`` at the solution, and check both.
 
-    Each iteration factors ``Φ_q`` at the current ``q`` and stops there if ``max|Φ| ≤ tol``,
-    so the last factorization is the one the velocity and acceleration solves use. A frame
-    that reaches `max_iter` (flagged by ``phi_max > tol``) uses the one before its last step."""
-    factor, solve = _linear_solver(model, motion, method)
-    err0 = jnp.max(jnp.abs(phi(model, motion, q0, t)))
+    Each iteration factors ``Φ_q`` at the current ``q`` and stops there if ``max_r |Φ_r|/s_r ≤
+    tol`` (`row_scales`: the same in any unit of length), so the last factorization is the one
+    the velocity and acceleration solves use. A frame that reaches `max_iter` (flagged by
+    ``phi_relative > tol``) uses the one before its last step."""
+    factor, solve, error = linear_solver(model, motion, method)
+    scale = row_scales(model)
+
+    def relative(values):
+        return jnp.max(jnp.abs(values) / scale)
+
+    values0 = phi(model, motion, q0, t)
 
     def cond(state):
         _, _, done, it = state
@@ -248,17 +364,20 @@ def solve_frame(
     def step(state):
         q, _, _, it = state
         values, fac = factor(q, t)
-        done = jnp.max(jnp.abs(values)) <= tol
+        done = relative(values) <= tol
         q = jnp.where(done, q, q + solve(fac, -values))
         return q, fac, done, it + jnp.where(done, 0, 1)
 
     no_fac = jax.tree.map(jnp.zeros_like, jax.eval_shape(factor, q0, t)[1])
     init = (q0, no_fac, jnp.zeros((), bool), jnp.zeros((), jnp.int32))
     q, fac, _, iterations = jax.lax.while_loop(cond, step, init)
-    err = jnp.max(jnp.abs(phi(model, motion, q, t)))
-    qd = solve(fac, nu(model, motion, q, t))
-    qdd = solve(fac, gamma(model, motion, q, qd, t))
-    return FrameSolution(q, qd, qdd, err0, err, iterations)
+    values = phi(model, motion, q, t)
+    v = nu(model, motion, q, t)
+    qd = solve(fac, v)
+    g = gamma(model, motion, q, qd, t)
+    qdd = solve(fac, g)
+    return FrameSolution(q, qd, qdd, jnp.max(jnp.abs(values0)), jnp.max(jnp.abs(values)), relative(values), iterations,
+                         error(fac, qd, v), error(fac, qdd, g), fac.pivot, driver_conditioning(model, q))  # fmt: skip
 
 
 def resolve_method(topology: Topology, method: str) -> str:
