@@ -73,6 +73,7 @@ from .kinematics import (
 from .io import GroundReactions, MarkerTrial, assign_plates, resample_reactions
 from .io.trial import axis_vector, lab_rotation
 from .kinematics import MissingDataError
+from .kinematics.measure import frame_ranges
 from .landmarks import MarkerMap, anatomical_points
 from .model import Model
 from .models import sagittal_leg, whole_body
@@ -113,8 +114,9 @@ class Result:
     - `angles`: `(T, n_dof)` driver values for reports (rad; base positions m);
       `timings`: stage → seconds (wall clock, compilation included).
     - `warnings`: sentences on what the run could not decide well (a residual-analysis
-      cut-off at an end of its search band), also in `summary()` and printed by ``gaitjax
-      analyze``.
+      cut-off at an end of its search band) and on every frame a solve flagged (its own
+      check failed: docs/method.md §12; `flagged_frames`), also in `summary()` and printed by
+      ``gaitjax analyze``.
     """
 
     t: np.ndarray
@@ -149,6 +151,11 @@ class Result:
         out["support"] = support_moment(res, {key: sign for key, sign in joints.values()})
         return out
 
+    def flagged_frames(self) -> dict[str, str]:
+        """The frames each self-checking solve of the run flagged, by stage (``'3–5, 9'``;
+        empty: none; docs/method.md §12)."""
+        return {stage: frame_ranges(np.flatnonzero(r.flagged)) for stage, r in _checked(self).items()}
+
     def summary(self) -> dict:
         """Plain numbers for `summary.json`."""
         k = self.kinematics
@@ -167,6 +174,7 @@ class Result:
                 "iterations_max": int(np.max(k.iterations)),
             },
             "dynamics_residual_max": {v: float(np.max(self.dynamics[v].residual)) for v in VARIANTS},
+            "flagged_frames": self.flagged_frames(),
             "base_residuals": {v: _residual_summary(self.dynamics[v]) for v in VARIANTS},
             "checks": dict(self.checks),
             "warnings": list(self.warnings),
@@ -181,6 +189,19 @@ class Result:
                 "noise_rms_m": np.asarray(self.residual.noise_rms).ravel(),
             }
         return out
+
+
+def _checked(result: Result) -> dict:
+    """The run's solves that check themselves, by stage name (`flagged`, `issues`)."""
+    out = {"consistent_kinematics": result.kinematics}
+    if hasattr(result.variants["consistent"], "flagged"):
+        out["mass_orthogonal_kinematics"] = result.variants["consistent"]
+    return out | {f"inverse_dynamics ({v})": result.dynamics[v] for v in VARIANTS}
+
+
+def _flag_warnings(result: Result) -> tuple[str, ...]:
+    """One warning per failed self-check of the run's solves, naming the stage."""
+    return tuple(f"{stage}: {issue}" for stage, r in _checked(result).items() for issue in r.issues)
 
 
 def _residual_summary(res) -> dict:
@@ -312,20 +333,21 @@ def _prepare_programs(topology, sides: str) -> None:
 def _kinematics_and_dynamics(topology, points, t, inertia_of, loads_of, timings, progress):
     """Steps 2–3 of the module docstring for every variant: calibrate, project, differentiate,
     then the multipliers. `inertia_of(model)` and `loads_of(model)` build what depends on the
-    calibrated model. **Returns:** ``(model, inertia, kinematics, variants, dynamics)``."""
+    calibrated model. Frames a solve flags (docs/method.md §12) are kept, flagged: the `Result`'s
+    warnings name them. **Returns:** ``(model, inertia, kinematics, variants, dynamics)``."""
     model = _timed(timings, "calibrate", progress, calibrate, topology, points, t)
-    kin = _timed(timings, "consistent_positions", progress, consistent_kinematics, model, points, t)
+    kin = _timed(timings, "consistent_positions", progress, consistent_kinematics, model, points, t, throw=False)
     measured = _timed(timings, "spline_kinematics", progress, spline_kinematics, topology, points, t)
     inertia, loads = inertia_of(model), loads_of(model)
     variants = {
         "consistent": _timed(timings, "consistent_kinematics", progress, mass_orthogonal_kinematics, model, inertia,
-                             kin, measured),
+                             kin, measured, throw=False),
         "drivers": kin,
         "nonconsistent": measured,
         "mixed": _timed(timings, "mixed_kinematics", progress, _spline_derivatives, kin),
     }
     dynamics = {
-        v: _timed(timings, f"inverse_dynamics_{v}", progress, inverse_dynamics, model, inertia, k, loads)
+        v: _timed(timings, f"inverse_dynamics_{v}", progress, inverse_dynamics, model, inertia, k, loads, throw=False)
         for v, k in variants.items()
     }
     return model, inertia, kin, variants, dynamics
@@ -414,8 +436,9 @@ def analyze_sagittal(
     model, inertia, kin, variants, dynamics = _kinematics_and_dynamics(
         topology, points_f, t, lambda _: _body_inertia(topology, segments), lambda _: ground, timings, progress)
     subject = {"model": "sagittal", "side": side}
-    return Result(t, fc, fc_plate, analysis, points_f, {side: (force, moment)}, model, inertia, kin, variants,
-                  dynamics, {side: _sagittal_joints(side)}, subject, timings=timings, warnings=warnings)  # fmt: skip
+    result = Result(t, fc, fc_plate, analysis, points_f, {side: (force, moment)}, model, inertia, kin, variants,
+                    dynamics, {side: _sagittal_joints(side)}, subject, timings=timings, warnings=warnings)  # fmt: skip
+    return replace(result, warnings=warnings + _flag_warnings(result))
 
 
 def _on_uniform_times(t, x, name: str):
@@ -606,7 +629,7 @@ def analyze_trial(
     result = Result(t, fc, fc_plate, analysis, points, {s: ground[s] for s in sides}, calibrated, inertia, kin,
                     variants, dynamics, joints, subject, landmarks=landmarks, angles=angles,
                     timings=timings, warnings=warnings)  # fmt: skip
-    return replace(result, checks=_lab_checks(result, reactions, mass))
+    return replace(result, checks=_lab_checks(result, reactions, mass), warnings=warnings + _flag_warnings(result))
 
 
 def _sagittal_segment_points(side: str) -> dict[str, tuple[str, str]]:
@@ -730,9 +753,12 @@ def fit_subject(
     report = fitting.fit(problem, optimizer=optimizer, steps=steps, bounds=bounds)
     _, inertia = problem.apply(report.params)
     variants = result.variants | {"consistent": mass_orthogonal_kinematics(result.model, inertia, result.kinematics,
-                                                                           result.variants["nonconsistent"])}
-    dynamics = {v: inverse_dynamics(result.model, inertia, k, loads) for v, k in variants.items()}
+                                                                           result.variants["nonconsistent"],
+                                                                           throw=False)}  # fmt: skip
+    dynamics = {v: inverse_dynamics(result.model, inertia, k, loads, throw=False) for v, k in variants.items()}
     fitted = replace(result, inertia=inertia, variants=variants, dynamics=dynamics)
+    before = _flag_warnings(result)
+    fitted = replace(fitted, warnings=tuple(w for w in result.warnings if w not in before) + _flag_warnings(fitted))
     names = [b.name for b in result.model.topology.bodies]
 
     def segment_mass(i, bodies) -> float:

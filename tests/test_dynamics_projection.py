@@ -11,6 +11,7 @@ import scipy.linalg
 import gaitjax  # noqa: F401
 from gaitjax.dynamics import BodyInertia, inverse_dynamics, mass_matrix, mass_orthogonal_kinematics
 from gaitjax.kinematics import Kinematics, gamma, phi_q
+from gaitjax.kinematics.constraints import coordinate_scales
 from gaitjax.testing.models import humanoid, smooth_motion
 from gaitjax.testing.oracle import exact_kinematics, random_inertia
 
@@ -47,7 +48,8 @@ def test_equals_the_constrained_minimum(case, method):
         q = noisy.q[i]
         A = np.asarray(phi_q(model, zero, q, noisy.t[i]))[:rows]
         M = np.asarray(mass_matrix(model, inertia, q))
-        W = M + 1e-9 * np.trace(M) / len(M) * np.eye(len(M))
+        c2 = np.asarray(coordinate_scales(model)) ** 2  # W = M + ε C⁻², ε = 10⁻⁹ tr(C M C)/n
+        W = M + 1e-9 * np.sum(np.diag(M) * c2) / len(M) * np.diag(1.0 / c2)
         qd = _constrained_minimum(W, A, np.zeros(rows), np.asarray(noisy.qd[i]))
         g = np.asarray(gamma(model, zero, q, qd, noisy.t[i]))[:rows]
         qdd = _constrained_minimum(W, A, g, np.asarray(noisy.qdd[i]))

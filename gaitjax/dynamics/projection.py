@@ -3,7 +3,7 @@
 reference motion in the kinetic-energy metric.
 
 With ``Φᴿ`` the rigid-body and joint rows of ``Φ`` (time-independent, so ``νᴿ = 0``) and
-``W = M(q) + ε I``:
+``W = M(q) + ε C⁻²``:
 
     q̇ = argmin ½ (q̇ − q̇*)ᵀ W (q̇ − q̇*)   subject to   Φᴿ_q q̇ = 0
     q̈ = argmin ½ (q̈ − q̈*)ᵀ W (q̈ − q̈*)   subject to   Φᴿ_q q̈ = γᴿ(q, q̇)
@@ -14,8 +14,11 @@ out, so the degrees of freedom keep the reference's motion, and ``M (q̈ − q̈
 span of ``Φᴿ_qᵀ``: the driver multipliers (net joint moments, base residuals) of ``M q̈`` are
 those of ``M q̈*`` at the same ``q``, and only the rigid-body multipliers take up the part of
 the reference that would deform the bodies (2p1v bodies add a small velocity-dependent
-difference). ``ε = 10⁻⁹ tr(M)/n`` makes ``W`` positive definite where massless bodies leave
-``M`` singular; there it is the plain least-squares projection.
+difference). ``ε C⁻²``, with ``C = diag(c)`` (`gaitjax.kinematics.coordinate_scales`: ``ℓ`` on
+point coordinates, 1 on unit vectors) and ``ε = 10⁻⁹ tr(C M C)/n``, makes ``W`` positive
+definite where massless bodies (or a 2p1v body's coordinates that carry no kinetic energy)
+leave ``M`` singular; there it is the least-squares projection in the coordinates ``q/c``,
+and the projection is the same in any unit of length.
 
 Two paths, as in `gaitjax.kinematics.solve`:
 - ``dense``: the reference; the formula above with Cholesky factors of ``W`` and of
@@ -90,7 +93,8 @@ def _dense_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
     J = phi_q(model, lambda s: theta, q, t)  # the drivers held where q has them: square
     A = J[:rows]
     M = mass_matrix(model, inertia, q)
-    W = M + 1e-9 * jnp.trace(M) / M.shape[0] * jnp.eye(M.shape[0])
+    c2 = coordinate_scales(model) ** 2
+    W = M + 1e-9 * jnp.sum(jnp.diag(M) * c2) / M.shape[0] * jnp.diag(1.0 / c2)
     WiAt = jsl.cho_solve(jsl.cho_factor(W), A.T)
     S = jsl.cho_factor(A @ WiAt)
 
@@ -121,13 +125,15 @@ def _tree_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
     _, fac = factor(q, t)
     N = jax.vmap(lambda e: solve(fac, e), out_axes=1)(jnp.eye(n)[rows:])  # (n, n_dof): Φ_q N = [0; I]
     mats = body_mass_matrices(model, inertia, q).values()
-    eps = 1e-9 * sum(jnp.sum(jnp.trace(Mb, axis1=1, axis2=2)) for _, _, Mb in mats) / n
-    WN = eps * N
-    for _, slots, Mb in mats:  # W N, body by body
+    c2 = jnp.concatenate([coordinate_scales(model) ** 2, jnp.zeros(1)])  # the zero slot: weight 0
+    WN, trace = jnp.zeros_like(N), 0.0
+    for _, slots, Mb in mats:  # M N and tr(C M C), body by body
         idx = (3 * slots[:, :, None] + np.arange(3)).reshape(slots.shape[0], -1)  # (nb, 3S) coordinates
         idx = np.where(slots.repeat(3, axis=1) == topo.zero, n, idx)  # the zero slot: dropped
         Nb = jnp.concatenate([N, jnp.zeros((1, N.shape[1]))])[idx]
         WN = WN + jnp.zeros((n + 1, N.shape[1])).at[idx].add(jnp.einsum("bij,bjk->bik", Mb, Nb))[:n]
+        trace = trace + jnp.sum(jnp.diagonal(Mb, axis1=1, axis2=2) * c2[idx])
+    WN = WN + 1e-9 * trace / n * N / c2[:n, None]
     gram = jsl.cho_factor(N.T @ WN)
 
     def project(x_ref, b):

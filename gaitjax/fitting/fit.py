@@ -22,7 +22,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from .objective import TERMS, FitProblem, _terms_jit, _value_and_grad
+from ..kinematics import ProjectionError
+from .objective import TERMS, FitProblem, objective_and_gradient, objective_terms
 from .parameters import Bounds, Parameters
 
 __all__ = ["FitReport", "fit", "default_optimizer"]
@@ -39,7 +40,8 @@ class FitReport:
     - `history` `(k,)`: the objective at every iterate evaluated, `start` first.
     - `terms0`, `terms`: each weighted term (`TERMS`) at `start` and at `params`.
     - `status`: ``converged`` (the objective changed by less than `rtol` for `patience`
-      steps), ``max_steps`` or ``diverged``; `message` says why in words.
+      steps), ``max_steps``, ``diverged`` or ``projection`` (a step went where the projection
+      did not converge); `message` says why in words.
     - `projected` `(k − 1,)`: entries moved back into the bounds after each step;
       `initial_projected`: entries of `params0` outside the bounds.
     """
@@ -143,23 +145,36 @@ def fit(
     @jax.jit
     def update(z, state, value, grad_p):
         grad = grad_p.map(lambda _, g, s: g * s, scale)  # ∂J/∂z
-        kwargs = dict(value=value, grad=grad, value_fn=lambda zz: _terms_jit(problem, to_p(zz))[0]) if extra else {}
+        kwargs = dict(value=value, grad=grad, value_fn=lambda zz: objective_terms(problem, to_p(zz))[0]) if extra else {}
         delta, state = optimizer.update(grad, state, z, **kwargs)
         p, moved = bounds.project(to_p(optax.apply_updates(z, delta)))
         return to_z(p), state, moved
 
     z = to_z(start)
     state = optimizer.init(z)
-    (value, terms0), grad = _value_and_grad(problem, start)
+    (value, (terms0, phi0)), grad = objective_and_gradient(problem, start)
+    if not float(phi0) <= problem.tol:
+        raise ProjectionError(
+            f"the projection does not converge at the starting parameters (max_r |Φ_r|/s_r = {float(phi0):.3g} > "
+            f"tol = {problem.tol:g}): its implicit derivatives would not be those of a root. Check the trials "
+            "(consistent_kinematics names the frames), or raise max_iter of fit_problem", np.zeros(0, int), ())
     history, projected = [float(value)], []
     best = (float(value), start, terms0)
     status, message, calm = "max_steps", f"stopped after {steps} steps", 0
     for _ in range(steps):
         z, state, n = update(z, state, value, grad)
         projected.append(int(n))
-        (value, terms), grad = _value_and_grad(problem, to_p(z))
+        (value, (terms, phi)), grad = objective_and_gradient(problem, to_p(z))
         v = float(value)
         history.append(v)
+        if not float(phi) <= problem.tol:
+            status = "projection"
+            message = (f"step {len(history) - 1} went where the projection does not converge (max_r |Φ_r|/s_r = "
+                       f"{float(phi):.3g} > tol = {problem.tol:g}), so its gradient is not that of a root; the best "
+                       "parameters before it kept — lower the learning rate, tighten the bounds or raise max_iter")
+            history.pop()
+            projected.pop()
+            break
         finite = np.isfinite(v) and all(bool(jnp.isfinite(g).all()) for g in jax.tree.leaves(grad))
         if not finite or v > diverge * history[0]:
             status = "diverged"

@@ -47,7 +47,8 @@ from ..signal.spline import fit_spline
 from .parameters import KINDS, Bounds, Parameters
 from .projection import frame_kinematics
 
-__all__ = ["Trial", "Weights", "FitProblem", "make_trial", "fit_problem", "TERMS"]
+__all__ = ["Trial", "Weights", "FitProblem", "make_trial", "fit_problem", "objective", "objective_and_gradient",
+           "objective_terms", "TERMS"]
 
 TERMS = ("tracking", "force", "moment", "prior")
 
@@ -177,18 +178,19 @@ class FitProblem:
 
     def terms(self, params: Parameters) -> tuple[jax.Array, dict[str, jax.Array]]:
         """``(J, {term: weighted value})`` at `params` (terms in `TERMS`)."""
-        return _terms_jit(self, params)
+        return objective_terms(self, params)
 
     def value(self, params: Parameters) -> jax.Array:
-        return _terms_jit(self, params)[0]
+        return objective_terms(self, params)[0]
 
     def value_and_grad(self, params: Parameters) -> tuple[jax.Array, Parameters]:
         """``J`` and ``∂J/∂p`` (a `Parameters` of the fitted kinds), one jitted call."""
-        (value, _), grad = _value_and_grad(self, params)
+        (value, _), grad = objective_and_gradient(self, params)
         return value, grad
 
     def evaluate(self, params: Parameters) -> list[dict[str, jax.Array]]:
-        """Per trial: `q`, `qd`, `qdd` `(T, n)`, `phi_max` `(T,)`, `point_error` `(T, P, 3)`
+        """Per trial: `q`, `qd`, `qdd` `(T, n)`, `phi_max` `(T,)` ``max_r |Φ_r|/s_r`` after the
+        projection (converged where ``≤ tol``: `gaitjax.kinematics.row_scales`), `point_error` `(T, P, 3)`
         (model minus measured points), and with dynamics `base_force`, `base_moment` `(T, 3)`."""
         return _evaluate(self, params)
 
@@ -414,7 +416,11 @@ def _trial(problem: FitProblem, model: Model, inertia, offsets, drivers, trial: 
     return out
 
 
-def _terms(problem: FitProblem, params: Parameters) -> tuple[jax.Array, dict[str, jax.Array]]:
+def objective(problem: FitProblem, params: Parameters):
+    """``(J, (terms, max_r |Φ_r|/s_r))``: the objective, each weighted term (`TERMS`), and the
+    projection's worst scaled constraint violation over every frame of every trial (above
+    `problem.tol`: a frame did not converge, and the implicit derivatives are not those of a
+    root)."""
     w = problem.weights
     model, inertia = _apply(problem, params)
     results = _trials(problem, model, inertia, params)
@@ -430,11 +436,19 @@ def _terms(problem: FitProblem, params: Parameters) -> tuple[jax.Array, dict[str
     terms["moment"] = w.moment * mean("base_moment") / w.moment_scale**2 if problem.dynamics else zero
     deviation = params.map(lambda _, p, ref, s: ((p - ref) / s) ** 2, problem.reference, problem.scales)
     terms["prior"] = w.prior * deviation.total()
-    return sum(terms.values()), terms
+    worst = jnp.max(jnp.stack([jnp.max(r["phi_max"]) for r in results]))
+    return sum(terms.values()), (terms, worst)
 
 
-_terms_jit = jax.jit(_terms)
-_value_and_grad = jax.jit(jax.value_and_grad(_terms, argnums=1, has_aux=True))
+@jax.jit
+def objective_terms(problem: FitProblem, params: Parameters) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """``(J, terms)`` of `objective`, jitted."""
+    value, (terms, _) = objective(problem, params)
+    return value, terms
+
+
+#: ``((J, (terms, max_r |Φ_r|/s_r)), ∂J/∂p)`` of `objective`, one jitted call.
+objective_and_gradient = jax.jit(jax.value_and_grad(objective, argnums=1, has_aux=True))
 
 
 @jax.jit

@@ -158,7 +158,7 @@ def small_inverse(A: jax.Array) -> tuple[jax.Array, jax.Array]:
         value = lax.dynamic_index_in_dim(row_p, j, axis=-1, keepdims=True)
         pivot = row_p / value
         M = M - lax.dynamic_index_in_dim(M, j, axis=-1, keepdims=True) * pivot  # clear column j
-        return jnp.where((idx == j)[:, None], pivot, M), jnp.minimum(smallest, jnp.abs(value[..., 0, 0]))
+        return jnp.where((idx == j)[:, None], pivot, M), jnp.fmin(smallest, jnp.abs(value[..., 0, 0]))
 
     M, smallest = lax.fori_loop(0, k, eliminate, (M, jnp.full(A.shape[:-2], jnp.inf, A.dtype)))
     return M[..., k:], smallest
