@@ -404,8 +404,8 @@ def _trial(problem: FitProblem, model: Model, inertia, offsets, drivers, trial: 
         q, qd, qdd, err = jax.vmap(frame)(spline(trial.t), q0)
     if problem.dynamics and problem.derivatives == "mass-orthogonal":
         measured_spline = fit_spline(trial.t, q0)
-        qd, qdd = jax.vmap(partial(projection_frame, model, inertia, method=problem.method))(
-            q, measured_spline(trial.t, 1), measured_spline(trial.t, 2), trial.t)
+        qd, qdd, *_ = jax.vmap(partial(projection_frame, model, inertia, method=problem.method))(
+            q, measured_spline(trial.t, 1), measured_spline(trial.t, 2), trial.t)  # XLA drops the checks
     X = q.reshape(T, -1, 3)
     model_points = X[:, :P] if offsets is None else X[:, :P] + _offset_vectors(topo, X, offsets)
     out = dict(q=q, phi_max=err, point_error=model_points - trial.points)
