@@ -193,9 +193,7 @@ class Result:
 
 def _checked(result: Result) -> dict:
     """The run's solves that check themselves, by stage name (`flagged`, `issues`)."""
-    out = {"consistent_kinematics": result.kinematics}
-    if hasattr(result.variants["consistent"], "flagged"):
-        out["mass_orthogonal_kinematics"] = result.variants["consistent"]
+    out = {"consistent_kinematics": result.kinematics, "mass_orthogonal_kinematics": result.variants["consistent"]}
     return out | {f"inverse_dynamics ({v})": result.dynamics[v] for v in VARIANTS}
 
 

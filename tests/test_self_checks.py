@@ -5,9 +5,6 @@ linkage at its toggle, positions known to be off the constraints, the same trial
 unit — and must raise naming the frames, or come back flagged with ``throw=False``, while the
 regular frames stay unflagged and unchanged."""
 
-from dataclasses import replace
-
-import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
@@ -138,7 +135,7 @@ def test_positions_off_the_constraints_are_refused(noisy_humanoid):
     """Before: spline_kinematics' measured positions went through and came back as 'consistent'."""
     model, data, t, inertia = noisy_humanoid
     measured = gaitjax.spline_kinematics(model.topology, data, t)
-    with pytest.raises(FlaggedFramesError, match=r"positions are off the rigid-body constraints at frames 0–39 \(of 40"):
+    with pytest.raises(FlaggedFramesError, match=r"positions are off the rigid-body constraints at frames 0–39 \("):
         mass_orthogonal_kinematics(model, inertia, measured, measured)
     flagged = mass_orthogonal_kinematics(model, inertia, measured, measured, throw=False)
     assert flagged.flagged.all() and float(np.min(flagged.input_error)) > 1e-5  # markers' error over a segment
@@ -168,7 +165,8 @@ def test_the_same_trial_in_millimetres_gives_the_same_moments(noisy_humanoid):
                                * np.where(topo.dot_arrays["length_w"] >= 0, k, 1.0), rtol=1e-12)  # fmt: skip
     inertia_mm = BodyInertia(inertia.mass, k * np.asarray(inertia.com), k**2 * np.asarray(inertia.inertia))
     out = {}
-    for name, (m, d, i, g) in {"m": (model, data, inertia, 9.81), "mm": (model_mm, data_mm, inertia_mm, 9.81 * k)}.items():
+    runs = {"m": (model, data, inertia, 9.81), "mm": (model_mm, data_mm, inertia_mm, 9.81 * k)}
+    for name, (m, d, i, g) in runs.items():
         kin = gaitjax.consistent_kinematics(m, d, t)
         measured = gaitjax.spline_kinematics(topo, d, t)
         mo = mass_orthogonal_kinematics(m, i, kin, measured)

@@ -9,7 +9,7 @@ from .inertia import BodyInertia
 from .inverse import Column, InertiaError, InverseDynamics, inverse_dynamics, support_moment
 from .loads import Load, LoadError, Loads, make_loads, no_loads
 from .mass import BodyMass, body_mass, body_mass_matrices, kinetic_energy, mass_matrix
-from .projection import mass_orthogonal_kinematics
+from .projection import ProjectedKinematics, mass_orthogonal_kinematics
 
 __all__ = [
     "BodyInertia",
@@ -20,6 +20,7 @@ __all__ = [
     "Load",
     "LoadError",
     "Loads",
+    "ProjectedKinematics",
     "body_mass",
     "body_mass_matrices",
     "inverse_dynamics",

@@ -145,7 +145,9 @@ def fit(
     @jax.jit
     def update(z, state, value, grad_p):
         grad = grad_p.map(lambda _, g, s: g * s, scale)  # ∂J/∂z
-        kwargs = dict(value=value, grad=grad, value_fn=lambda zz: objective_terms(problem, to_p(zz))[0]) if extra else {}
+        kwargs = {}
+        if extra:
+            kwargs = dict(value=value, grad=grad, value_fn=lambda zz: objective_terms(problem, to_p(zz))[0])
         delta, state = optimizer.update(grad, state, z, **kwargs)
         p, moved = bounds.project(to_p(optax.apply_updates(z, delta)))
         return to_z(p), state, moved

@@ -91,7 +91,8 @@ class Check:
                 f"{self.tol:.3g}). {self.fix}")  # fmt: skip
 
 
-def enforce(stage: str, checks: list[Check], throw: bool, error=FlaggedFramesError) -> tuple[np.ndarray, tuple[str, ...]]:
+def enforce(stage: str, checks: list[Check], throw: bool,
+            error=FlaggedFramesError) -> tuple[np.ndarray, tuple[str, ...]]:  # fmt: skip
     """``(flagged (T,), issues)`` of `checks`; with `throw`, raise `error` naming them.
 
     `stage` names the entry point in the message (``"inverse_dynamics"``)."""
