@@ -30,6 +30,7 @@ def test_projection_and_moments(bmc):
     s = result.summary()
     assert s["max_constraint_violation"]["after_projection"] <= 1e-9
     assert s["convergence"]["all_converged"]
+    assert not any(s["flagged_frames"].values())  # no solve flagged a frame (docs/method.md §12)
     assert s["subject"]["frames_dropped"] > 0  # the file's untracked ends were trimmed
     pf = s["checks"]["peak_plantarflexor_moment_nm_per_kg"]["r"]
     assert 1.2 <= pf <= 2.0, pf

@@ -97,6 +97,7 @@ def test_pipeline_stages(lab):
     assert s["max_constraint_violation"]["before_projection"] > 1e-4
     assert s["max_constraint_violation"]["after_projection"] <= 1e-12
     assert s["convergence"]["all_converged"]
+    assert not any(s["flagged_frames"].values())  # no solve flagged a frame (docs/method.md §12)
     assert max(s["dynamics_residual_max"].values()) < 1e-9
     # The plate was filtered at its own rate and then resampled: its impulse is kept.
     fy = result.ground["r"][0][:, 1]

@@ -75,6 +75,7 @@ def test_constraints_and_convergence(walking):
     assert s["max_constraint_violation"]["after_projection"] <= 1e-9
     assert s["max_constraint_violation"]["before_projection"] > 1e-3  # the markers were not consistent
     assert s["convergence"]["all_converged"]
+    assert not any(s["flagged_frames"].values())  # no solve flagged a frame (docs/method.md §12)
     assert 2.0 <= s["cutoff_hz"]["markers"] <= 8.0  # the paper's search range for walking
     assert s["cutoff_hz"]["forces"] == s["cutoff_hz"]["markers"]
 

@@ -212,3 +212,31 @@ def test_fit_stops_at_a_step_the_projection_cannot_reach(pendulum_problem):
     assert np.isfinite(report.history).all() and len(report.projected) == report.steps
     kept = problem.evaluate(report.params)[0]
     assert float(np.max(kept["phi_max"])) <= problem.tol  # the parameters kept are ones the projection reaches
+
+
+# ---------------------------------------------------------------------- the pipeline lists flagged frames
+def test_pipeline_lists_flagged_frames_in_the_summary_and_on_stdout(tmp_path, monkeypatch, capsys):
+    """The ISB running example with the non-consistent variant's frame 40 made degenerate (the
+    shank's unit vector turned along the shank): that variant's inverse dynamics flags frame 40
+    alone, `summary.json` lists it, and ``gaitjax analyze`` prints the warning; every other
+    solve stays clean."""
+    from gaitjax import pipeline
+    from gaitjax.cli import main
+
+    def degenerate(topology, points, t):
+        kin = gaitjax.spline_kinematics(topology, points, t)
+        q = np.array(kin.q).reshape(len(t), -1, 3)
+        shank = topology.bodies[[b.name for b in topology.bodies].index("shank_r")]
+        axis = q[40, shank.points[1]] - q[40, shank.points[0]]
+        q[40, shank.vector] = axis / np.linalg.norm(axis)
+        return Kinematics(topology, kin.t, q.reshape(len(t), -1), kin.qd, kin.qdd)
+
+    monkeypatch.setattr(pipeline, "spline_kinematics", degenerate)
+    assert main(["analyze", "--example", "isb-running", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    summary = __import__("json").loads((tmp_path / "summary.json").read_text())
+    flagged = summary["flagged_frames"]
+    assert flagged.pop("inverse_dynamics (nonconsistent)") == "40" and not any(flagged.values())
+    (warning,) = summary["warnings"]
+    assert warning.startswith("inverse_dynamics (nonconsistent): a body's block of Φ_q is near singular at frames 40")
+    assert f"warning: {warning}" in out
