@@ -23,7 +23,7 @@ from ..model import Model, ModelError, Topology
 from ..programs import FrameProgram, chunk_by_method
 from ..signal.spline import CubicSpline, interpolate
 from .checks import CHECK_TOL, Check, FlaggedFramesError, enforce, singularity_checks
-from .constraints import driver_values, no_motion, phi_q
+from .constraints import coordinate_scales, driver_values, no_motion, phi_q, row_scales
 from .measure import (
     check_times,
     check_vectors,
@@ -124,8 +124,14 @@ def _measure(topology: Topology, points, t):
 
 
 _DRIVERS = FrameProgram("driver_values", lambda model, q: (driver_values(model, q),))
-_JACOBIAN = FrameProgram("constraint_jacobian", lambda model, X: (phi_q(model, no_motion(model.topology), X, 0.0),),
-                         chunk=1)  # fmt: skip
+def _scaled_jacobian(model: Model, X):
+    """``diag(1/s) Φ_q diag(c)`` at pose `X` (docs/method.md §12): its ranks are the same in
+    any unit of length."""
+    J = phi_q(model, no_motion(model.topology), X, 0.0)
+    return (J / row_scales(model)[:, None] * coordinate_scales(model),)
+
+
+_JACOBIAN = FrameProgram("constraint_jacobian", _scaled_jacobian, chunk=1)
 
 
 def driver_histories(model: Model, q) -> np.ndarray:
