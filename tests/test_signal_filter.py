@@ -1,4 +1,8 @@
-"""Zero-phase Butterworth filter: analytic response, zero lag, ends, JAX = SciPy, bad input."""
+"""Zero-phase Butterworth filter: analytic response, zero lag, ends, SciPy as the oracle, JAX =
+NumPy, the bank of residual analysis, bad input."""
+
+import subprocess
+import sys
 
 import gaitjax  # noqa: F401  (float64 in JAX)
 import jax
@@ -10,8 +14,10 @@ from gaitjax.signal.filter import (
     FilterError,
     butterworth_lowpass,
     butterworth_lowpass_jax,
+    butterworth_sos,
     design_cutoff,
     min_samples,
+    residual_rms,
 )
 
 FILTERS = [butterworth_lowpass, butterworth_lowpass_jax]
@@ -81,9 +87,54 @@ def test_odd_padding_reproduces_a_line_to_the_ends(lowpass):
     assert np.abs(unpadded - x).max() > 1e-3
 
 
+@pytest.mark.parametrize("order", [1, 2, 3, 4, 5, 8])
+def test_design_is_scipys_butterworth(order):
+    # The same transfer function as scipy.signal.butter (an independent implementation): the
+    # sections may be ordered or paired differently, so compare the frequency responses.
+    scipy_signal = pytest.importorskip("scipy.signal")
+    w = np.linspace(0, np.pi, 200)
+    mine = scipy_signal.sosfreqz(butterworth_sos(order, 7.3, 100.0), w)[1]
+    ref = scipy_signal.sosfreqz(scipy_signal.butter(order, 7.3, fs=100.0, output="sos"), w)[1]
+    np.testing.assert_allclose(mine, ref, rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("pad", ["odd", "even", "constant", None])
+@pytest.mark.parametrize("order", [1, 2, 3, 4])
+@pytest.mark.parametrize("padlen", [None, 10])
+def test_numpy_filter_is_scipys_sosfiltfilt(pad, order, padlen):
+    scipy_signal = pytest.importorskip("scipy.signal")
+    x = np.random.default_rng(3).normal(size=(151, 4, 3)).cumsum(axis=0)
+    fs, fc = 60.0, 6.0
+    fd = design_cutoff(fs, fc, order=order)
+    n_pad = 0 if pad is None else padlen if padlen is not None else min(int(np.ceil(3 * fs / fd)), 150)
+    sos = scipy_signal.butter(order, fd, fs=fs, output="sos")
+    expected = scipy_signal.sosfiltfilt(sos, x, axis=0, padtype=pad, padlen=n_pad)
+    got = butterworth_lowpass(x, fs, fc, order=order, pad=pad, padlen=padlen)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-13 * np.abs(x).max())
+
+
+@pytest.mark.parametrize("pad", ["odd", "constant"])
+def test_residual_bank_is_the_filter_at_each_cutoff(pad):
+    # One pass over time for all cut-offs, each with its own extension length (long at low
+    # cut-offs, capped by the trial), gives each cut-off's own filter.
+    x = np.random.default_rng(4).normal(size=(120, 2, 3)).cumsum(axis=0)
+    cutoffs = np.array([0.3, 1.0, 2.5, 6.0, 20.0])
+    got = residual_rms(x, 100.0, cutoffs, pad=pad)
+    expected = [np.sqrt(np.mean((x - butterworth_lowpass(x, 100.0, fc, pad=pad)) ** 2, axis=0)) for fc in cutoffs]
+    np.testing.assert_allclose(got, np.stack(expected), rtol=1e-12, atol=1e-14)
+
+
+def test_importing_gaitjax_does_not_import_scipy_signal():
+    # SciPy's signal package takes ~1 s to import, longer than filtering a trial: a run of the
+    # CLI should not pay for it.
+    code = "import sys, gaitjax.cli, gaitjax.pipeline, gaitjax.report; print('scipy.signal' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
 @pytest.mark.parametrize("pad", ["odd", "even", "constant", None])
 @pytest.mark.parametrize("order", [2, 3])
-def test_jax_matches_scipy_on_multichannel_arrays(pad, order):
+def test_jax_matches_numpy_on_multichannel_arrays(pad, order):
     rng = np.random.default_rng(1)
     x = rng.normal(size=(3, 150, 2))
     options = dict(order=order, axis=1, pad=pad, padlen=20)
@@ -93,7 +144,7 @@ def test_jax_matches_scipy_on_multichannel_arrays(pad, order):
 
 
 def test_jax_derivatives_are_the_linear_filter_and_its_adjoint():
-    # The filter is linear in x: its JVP along v is the (SciPy) filter of v, and its VJP is the
+    # The filter is linear in x: its JVP along v is the (NumPy) filter of v, and its VJP is the
     # adjoint, <vjp(w), v> = <w, filter(v)>.
     rng = np.random.default_rng(2)
     x, v, w = rng.normal(size=(3, 120, 2))

@@ -4,8 +4,10 @@ from .filter import (
     FilterError,
     butterworth_lowpass,
     butterworth_lowpass_jax,
+    butterworth_sos,
     design_cutoff,
     min_samples,
+    residual_rms,
 )
 from .gaps import Gap, GapError, fill_gaps
 from .resample import ResampleError, resample
@@ -20,10 +22,12 @@ __all__ = [
     "ResidualAnalysis",
     "butterworth_lowpass",
     "butterworth_lowpass_jax",
+    "butterworth_sos",
     "design_cutoff",
     "fill_gaps",
     "min_samples",
     "resample",
+    "residual_rms",
     "residual_analysis",
     "same_cutoff",
 ]

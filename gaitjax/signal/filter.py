@@ -25,8 +25,19 @@ then a zero-phase filter with real frequency response `|H(f)|²`.
 **Ends of a trial.** Before filtering, the trial is extended at both ends (by default with an
 odd reflection about the end sample, which continues the value and slope), the recursion is
 started in the steady state of the first (last) extended sample, and the extension is cut off
-again — the scheme of `scipy.signal.sosfiltfilt`. `butterworth_lowpass` runs it with SciPy;
-`butterworth_lowpass_jax` is the same computation in JAX (jit-able, differentiable in `x`).
+again — the scheme of `scipy.signal.sosfiltfilt`, computed here in NumPy (`butterworth_lowpass`,
+and `residual_rms` for a bank of cut-offs at once) and in JAX (`butterworth_lowpass_jax`,
+jit-able, differentiable in `x`). SciPy's signal package is not imported: it costs more than a
+second at start-up, longer than a whole trial takes to filter.
+
+**Design.** `butterworth_sos` gives the bilinear-transform Butterworth filter of order `N` as
+second-order sections ``[b₀, b₁, b₂, 1, a₁, a₂]``: with ``K = tan(π f_d / f_s)``, the analog
+pole pair ``s² + s/Q_k + 1``, ``1/Q_k = 2 sin((2k+1)π / 2N)``, maps to
+
+    b = K² (1, 2, 1) / d,   a = (1, 2(K² − 1), 1 − K/Q_k + K²) / d,   d = 1 + K/Q_k + K²,
+
+and an odd order adds the first-order section ``b = K (1, 1) / (1 + K)``,
+``a = (1, (K − 1)/(1 + K))``. Every section has unit gain at DC.
 """
 
 import functools
@@ -36,12 +47,12 @@ from typing import Literal
 import jax
 import jax.numpy as jnp
 import numpy as np
-import scipy.signal
 from jax import lax
 
 Pad = Literal["odd", "even", "constant"] | None
 
 _PASSES = 2  # forward and backward
+_BANK_ELEMENTS = 1 << 22  # samples × channels × cut-offs of one forward pass kept in memory
 
 
 class FilterError(ValueError):
@@ -84,7 +95,7 @@ def butterworth_lowpass(
     pad: Pad = "odd",
     padlen: int | None = None,
 ) -> np.ndarray:
-    """Zero-phase (forward–backward) low-pass Butterworth filter, with SciPy.
+    """Zero-phase (forward–backward) low-pass Butterworth filter.
 
     **Arguments:**
     - `x`: samples, time along `axis`, any number of channels on the other axes. No NaN.
@@ -105,7 +116,67 @@ def butterworth_lowpass(
     x = np.asarray(x, dtype=np.float64)
     sos, padlen = _plan(x.shape, axis, fs, fc, order, corrected, pad, padlen)
     _check_finite(x, axis, "butterworth_lowpass")
-    return scipy.signal.sosfiltfilt(sos, x, axis=axis, padtype=pad, padlen=padlen)
+    moved = np.moveaxis(x, axis, 0)
+    y = _zero_phase(moved.reshape(len(moved), -1), sos[None], np.array([padlen]), pad)[0]
+    return np.moveaxis(y.reshape(moved.shape), 0, axis)
+
+
+def residual_rms(
+    x,
+    fs: float,
+    cutoffs,
+    *,
+    order: int = 2,
+    axis: int = 0,
+    corrected: bool = True,
+    pad: Pad = "odd",
+    padlen: int | None = None,
+) -> np.ndarray:
+    """RMS over time of ``x − butterworth_lowpass(x, fs, fc)`` for every `fc` in `cutoffs`.
+
+    The residual curve of Winter's residual analysis (`gaitjax.signal.residual_analysis`): the
+    same filter as `butterworth_lowpass` (same arguments), run for all cut-offs in one pass over
+    time. **Returns:** `(len(cutoffs), *channels)`, the channels being the non-time axes of `x`.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    cutoffs = np.asarray(cutoffs, dtype=np.float64).reshape(-1)
+    plans = [_plan(x.shape, axis, fs, float(fc), order, corrected, pad, padlen) for fc in cutoffs]
+    _check_finite(x, axis, "residual_rms")
+    moved = np.moveaxis(x, axis, 0)
+    flat = moved.reshape(len(moved), -1)
+    sos = np.stack([p[0] for p in plans])
+    padlens = np.array([p[1] for p in plans])
+    # Bounded memory: the forward pass of a bank is kept whole for the backward one.
+    per_cutoff = (len(flat) + 2 * int(padlens.max())) * flat.shape[1]
+    size = max(1, _BANK_ELEMENTS // per_cutoff)
+    out = np.empty((len(cutoffs), flat.shape[1]))
+    for k in range(0, len(cutoffs), size):
+        y = _zero_phase(flat, sos[k : k + size], padlens[k : k + size], pad)
+        out[k : k + size] = np.sqrt(np.mean((flat - y) ** 2, axis=1))
+    return out.reshape((len(cutoffs),) + moved.shape[1:])
+
+
+def butterworth_sos(order: int, fd: float, fs: float) -> np.ndarray:
+    """Digital low-pass Butterworth filter of `order`, cut-off `fd` (Hz) at rate `fs`, by the
+    bilinear transform, as second-order sections `(⌈order/2⌉, 6)` (module docstring)."""
+    K = math.tan(math.pi * fd / fs)
+    sections = []
+    for k in range(order // 2):
+        inv_q = 2 * math.sin((2 * k + 1) * math.pi / (2 * order))
+        d = 1 + K * inv_q + K * K
+        b0 = K * K / d
+        sections.append([b0, 2 * b0, b0, 1.0, 2 * (K * K - 1) / d, (1 - K * inv_q + K * K) / d])
+    if order % 2:
+        sections.append([K / (1 + K), K / (1 + K), 0.0, 1.0, (K - 1) / (1 + K), 0.0])
+    return np.array(sections)
+
+
+def steady_state(sos: np.ndarray) -> np.ndarray:
+    """State `(n_sections, 2)` of the cascade (transposed direct form II) in steady state for a
+    unit input; every section has unit DC gain, so each one's input and output are 1."""
+    b, a = sos[:, :3], sos[:, 4:]
+    z1 = b[:, 2] - a[:, 1]
+    return np.stack([b[:, 1] - a[:, 0] + z1, z1], axis=1)
 
 
 def butterworth_lowpass_jax(
@@ -136,7 +207,7 @@ def butterworth_lowpass_jax(
             "(it enables jax_enable_x64) and keep x64 on."
         )
     sos, padlen = _plan(x.shape, axis, fs, fc, order, corrected, pad, padlen)
-    zi = scipy.signal.sosfilt_zi(sos)  # steady state of the cascade for a unit step
+    zi = steady_state(sos)
     y = _filtfilt(jnp.moveaxis(x, axis, 0), _static(sos), _static(zi), pad, padlen)
     return jnp.moveaxis(y, 0, axis)
 
@@ -180,8 +251,7 @@ def _plan(shape, axis, fs, fc, order, corrected, pad, padlen):
         padlen = 0
     elif padlen is None:
         padlen = min(math.ceil(3 * fs / fd), n - 1)
-    sos = scipy.signal.butter(order, fd, btype="low", fs=fs, output="sos")
-    return sos, padlen
+    return butterworth_sos(order, fd, fs), padlen
 
 
 def _check_finite(x: np.ndarray, axis: int, who: str) -> None:
@@ -202,6 +272,61 @@ def _check_finite(x: np.ndarray, axis: int, who: str) -> None:
         f"; {n_channels} channel(s) affected in all. Fill short gaps first "
         "(gaitjax.signal.fill_gaps) and drop channels with no data."
     )
+
+
+def _zero_phase(x: np.ndarray, sos: np.ndarray, padlens: np.ndarray, pad: Pad) -> np.ndarray:
+    """Forward–backward runs of a bank of cascades over axis 0 of `x` `(T, C)`: `sos`
+    `(F, n_sections, 6)` and extension lengths `padlens` `(F,)`, one per filter; `(F, T, C)`.
+
+    All filters step through one common time axis, extended by the longest extension ``P`` at
+    each end. A filter with a shorter extension ``p`` sees its first (last) extended sample held
+    constant beyond ``p`` and starts from the steady state there: a filter in steady state stays
+    in it, so each one computes exactly its own extension's run."""
+    T, C = x.shape
+    F = len(sos)
+    P = int(padlens.max())
+    L = T + 2 * P
+    j = np.arange(L) - P  # the sample of x at each step
+    p = padlens[:, None]
+    if pad == "constant":
+        source = np.broadcast_to(np.clip(j, 0, T - 1), (F, L))
+    else:  # reflected about the end sample, held beyond the filter's own extension
+        source = np.where(j < 0, np.minimum(-j, p), np.where(j >= T, T - 1 - np.minimum(j - (T - 1), p), j))
+    odd = (pad == "odd") & ((j < 0) | (j >= T))
+    anchor = np.where(j < 0, 0, T - 1)
+    extended = x[source.T]  # (L, F, C)
+    extended[odd] = 2 * x[anchor[odd]][:, None] - extended[odd]
+    forward = _cascade(sos, extended)
+    # Backward, from the end of each filter's own extension (held beyond it).
+    last = P + T - 1 + padlens  # (F,)
+    rows = np.minimum(np.arange(L)[::-1, None], last[None])  # (L, F): backward step → forward row
+    backward = _cascade(sos, forward[rows, np.arange(F)])
+    return backward[::-1][P : P + T].transpose(1, 0, 2)
+
+
+def _cascade(sos: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Run each filter's cascade (transposed direct form II) over axis 0 of `x` `(L, F, C)`,
+    starting in the steady state of its first sample: `sos` `(F, n_sections, 6)`."""
+    y = np.empty_like(x)
+    v, tmp = np.empty_like(x[0]), np.empty_like(x[0])
+    sections = []
+    for s in range(sos.shape[1]):
+        b0, b1, b2, _, a1, a2 = (np.ascontiguousarray(sos[:, s, k, None]) for k in range(6))
+        zi = steady_state(sos[:, s])  # (F, 2): each filter's section s
+        sections.append((b0, b1, b2, a1, a2, zi[:, :1] * x[0], zi[:, 1:] * x[0]))
+    for i in range(len(x)):
+        v[...] = x[i]
+        for b0, b1, b2, a1, a2, z0, z1 in sections:
+            out = np.multiply(b0, v, out=tmp)
+            out += z0  # y = b₀ v + z₀
+            np.multiply(b1, v, out=z0)
+            z0 += z1
+            z0 -= a1 * out  # z₀ ← b₁ v − a₁ y + z₁
+            np.multiply(b2, v, out=z1)
+            z1 -= a2 * out  # z₁ ← b₂ v − a₂ y
+            v, tmp = out, v
+        y[i] = v
+    return y
 
 
 def _static(a: np.ndarray) -> tuple[tuple[float, ...], ...]:

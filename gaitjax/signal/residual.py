@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gaitjax.signal.filter import FilterError, butterworth_lowpass
+from gaitjax.signal.filter import FilterError, residual_rms
 
 SEARCH_RANGES: dict[str, tuple[float, float]] = {
     "markers": (2.0, 8.0),
@@ -123,7 +123,7 @@ def residual_analysis(
     - `axis`: the time axis.
     - `channels`: a name for each channel (e.g. ``"toe_r y"``), in the C order of the channel
       axes; default their indices (``"[3, 1]"``; ``"x"`` for a single channel).
-    - `filter_options`: passed on to `butterworth_lowpass` (`order`, `pad`, `padlen`, ...).
+    - `filter_options`: passed on to `residual_rms` (`order`, `pad`, `padlen`, ...).
 
     **Returns:** a `ResidualAnalysis` with the cut-offs, noise levels and curves.
     """
@@ -169,12 +169,7 @@ def residual_analysis(
             f"{n_lo}–{n_hi} Hz."
         )
 
-    residual = np.stack(
-        [
-            np.sqrt(np.mean((x - butterworth_lowpass(x, fs, fc, **filter_options)) ** 2, axis=0))
-            for fc in fc_grid
-        ]
-    )
+    residual = residual_rms(x, fs, fc_grid, **filter_options)
     flat = residual.reshape(fc_grid.size, -1)
     slope, intercept = np.polyfit(fc_grid[in_noise], flat[in_noise], 1)
     crossing = np.array([_first_crossing(fc_grid, r, a) for r, a in zip(flat.T, intercept, strict=False)])
