@@ -5,7 +5,7 @@ import pytest
 import scipy.interpolate as si
 
 import gaitjax  # noqa: F401
-from gaitjax.signal.spline import fit_spline
+from gaitjax.signal.spline import evaluate, fit_spline, interpolate, not_a_knot
 
 
 def test_matches_scipy_not_a_knot_on_uneven_knots():
@@ -17,6 +17,25 @@ def test_matches_scipy_not_a_knot_on_uneven_knots():
     for d in range(4):
         scale = np.abs(ref(te, d)).max()
         assert np.abs(np.asarray(ours(te, d)) - ref(te, d)).max() <= 1e-11 * scale
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 5, 30, 2000])
+def test_numpy_fit_matches_scipy_not_a_knot(n):
+    # The NumPy fit (Thomas' algorithm; the parabola for 3 samples, the line for 2) against
+    # SciPy's banded solve, inside the knots and on the extended end polynomials.
+    rng = np.random.default_rng(n)
+    t = np.cumsum(rng.uniform(0.5, 1.5, n)) / n
+    y = rng.standard_normal((n, 2, 3)).cumsum(axis=0)
+    te = np.linspace(t[0] - 0.05, t[-1] + 0.05, 301)
+    c, ref = not_a_knot(t, y), si.CubicSpline(t, y)
+    for d in range(3):
+        scale = max(np.abs(ref(te, d)).max(), 1.0)
+        assert np.abs(evaluate(t, c, te, d) - ref(te, d)).max() <= 1e-11 * scale
+    if n >= 4:
+        spline, yd, ydd = interpolate(t, y)
+        np.testing.assert_allclose(np.asarray(spline(te)), ref(te), rtol=0, atol=1e-11 * np.abs(y).max())
+        np.testing.assert_allclose(yd, ref(t, 1), rtol=0, atol=1e-11 * np.abs(ref(t, 1)).max())
+        np.testing.assert_allclose(ydd, ref(t, 2), rtol=0, atol=1e-11 * np.abs(ref(t, 2)).max())
 
 
 def test_exact_on_cubic_polynomials():

@@ -10,7 +10,8 @@ listed, with marker names, frame ranges and times, in a `GapError`.
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.interpolate
+
+from .spline import evaluate, not_a_knot
 
 
 @dataclass(frozen=True)
@@ -97,8 +98,8 @@ def fill_gaps(x, t, *, max_gap: int, names=None, strict: bool = True):
             fill = 0 < first and last < n - 1 and last - first + 1 <= max_gap
             if fill:
                 if spline is None:  # interior gap: at least one valid frame on each side
-                    spline = scipy.interpolate.CubicSpline(t[valid], markers[valid, m], axis=0)
-                markers[first : last + 1, m] = spline(t[first : last + 1])
+                    spline = not_a_knot(t[valid], markers[valid, m])
+                markers[first : last + 1, m] = evaluate(t[valid], spline, t[first : last + 1])
             gaps.append(Gap(names[m], int(first), int(last), t[first], t[last], fill))
 
     unfilled = [g for g in gaps if not g.filled]

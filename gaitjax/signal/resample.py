@@ -7,7 +7,8 @@ or its higher frequencies alias.
 """
 
 import numpy as np
-import scipy.interpolate
+
+from .spline import evaluate, not_a_knot
 
 
 class ResampleError(ValueError):
@@ -47,5 +48,6 @@ def resample(t_src, x, t_dst, *, axis: int = 0) -> np.ndarray:
             f"{t_src[0]:.6g}–{t_src[-1]:.6g} s; a spline would extrapolate. Check that both "
             "clocks share an origin and a unit (s), and trim t_dst to the source span."
         )
-    spline = scipy.interpolate.CubicSpline(t_src, x, axis=axis)
-    return spline(np.clip(t_dst, t_src[0], t_src[-1]))
+    moved = np.moveaxis(x, axis, 0)
+    values = evaluate(t_src, not_a_knot(t_src, moved), np.clip(t_dst, t_src[0], t_src[-1]))
+    return np.moveaxis(values, 0, axis)

@@ -1,12 +1,16 @@
-"""Cubic interpolating splines in JAX, with exact first and second derivatives.
+"""Cubic interpolating splines, with exact first and second derivatives.
 
-The spline is fitted and evaluated inside JAX, so driver-angle histories ``θ(t)`` (and their
-``θ̇``, ``θ̈``) can be differentiated by ``jax.jvp`` inside the constraint equations, and a
-spline of another trial with the same number of samples reuses the compiled program.
+A `CubicSpline` is evaluated inside JAX, so driver-angle histories ``θ(t)`` (and their ``θ̇``,
+``θ̈``) can be differentiated by ``jax.jvp`` inside the constraint equations. It is fitted in
+JAX (`fit_spline`, traceable) or in NumPy (`interpolate`, `not_a_knot`, `evaluate`: any number
+of samples, no tracing; also used to fill gaps and resample).
 
 End conditions are *not-a-knot* (third derivative continuous at the second and the
 second-to-last knots), as in ``scipy.interpolate.CubicSpline``: unlike the natural spline, it
-does not force zero accelerations at the ends of a trial.
+does not force zero accelerations at the ends of a trial. The knot slopes ``s`` solve one
+tridiagonal system (second-derivative continuity at the interior knots; the not-a-knot
+conditions reduced to two-term end rows), shared by all channels; with 3 samples the spline is
+the parabola through them, with 2 the line.
 """
 
 from __future__ import annotations
@@ -16,10 +20,9 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 import numpy as np
-import scipy.interpolate
 from jax import lax
 
-__all__ = ["CubicSpline", "fit_spline", "interpolate"]
+__all__ = ["CubicSpline", "evaluate", "fit_spline", "interpolate", "not_a_knot"]
 
 
 @jax.tree_util.register_dataclass
@@ -109,13 +112,75 @@ def fit_spline(t: jax.Array, y: jax.Array) -> CubicSpline:
 
 
 def interpolate(t, y) -> tuple[CubicSpline, np.ndarray, np.ndarray]:
-    """The not-a-knot spline of `fit_spline`, fitted in NumPy by SciPy (no tracing, any number
-    of samples), with its first and second derivatives at the knots.
+    """The not-a-knot spline of `fit_spline`, fitted in NumPy (no tracing, any number of
+    samples ≥ 4), with its first and second derivatives at the knots.
 
     **Returns:** ``(spline, ẏ(t), ÿ(t))``; the spline's arrays are NumPy arrays."""
     t = np.asarray(t, dtype=np.float64)
-    y = np.asarray(y, dtype=np.float64)
     if t.shape[0] < 4:
         raise ValueError(f"a not-a-knot cubic spline needs at least 4 samples, got {t.shape[0]}")
-    s = scipy.interpolate.CubicSpline(t, y, axis=0, bc_type="not-a-knot")
-    return CubicSpline(knots=t, coefficients=np.ascontiguousarray(s.c[::-1])), s(t, 1), s(t, 2)
+    c = not_a_knot(t, y)
+    return CubicSpline(knots=t, coefficients=c), evaluate(t, c, t, 1), evaluate(t, c, t, 2)
+
+
+def not_a_knot(t, y) -> np.ndarray:
+    """Coefficients `(4, N − 1, *channels)` of the not-a-knot cubic spline through `(t, y)`, in
+    NumPy: `t` `(N,)` strictly increasing, ``N ≥ 2``; `y` `(N, *channels)`."""
+    t = np.asarray(t, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    n = t.shape[0]
+    if n < 2 or y.shape[0] != n:
+        raise ValueError(f"a spline needs at least 2 samples and one value per sample; got {n} times, "
+                         f"values of shape {y.shape}")  # fmt: skip
+    y2 = y.reshape(n, -1)
+    h = np.diff(t)
+    m = np.diff(y2, axis=0) / h[:, None]
+    if n == 2:
+        s = np.stack([m[0], m[0]])
+    elif n == 3:  # the parabola through the three samples
+        curvature = (m[1] - m[0]) / (t[2] - t[0])
+        s = np.stack([m[0] - curvature * h[0], m[0] + curvature * h[0], m[1] + curvature * h[1]])
+    else:
+        d0, d1 = h[0] + h[1], h[-1] + h[-2]
+        rhs = np.concatenate([(((2 * d0 + h[0]) * h[1] * m[0] + h[0] ** 2 * m[1]) / d0)[None],
+                              3 * (h[1:, None] * m[:-1] + h[:-1, None] * m[1:]),
+                              (((2 * d1 + h[-1]) * h[-2] * m[-1] + h[-1] ** 2 * m[-2]) / d1)[None]])  # fmt: skip
+        lower = np.concatenate([[0.0], h[1:], [d1]])
+        diag = np.concatenate([h[1:2], 2 * (h[:-1] + h[1:]), h[-2:-1]])
+        upper = np.concatenate([[d0], h[:-1], [0.0]])
+        s = _tridiagonal_solve(lower, diag, upper, rhs)
+    c = np.stack([y2[:-1], s[:-1], (3 * m - 2 * s[:-1] - s[1:]) / h[:, None], (s[:-1] + s[1:] - 2 * m) / h[:, None] ** 2])
+    return c.reshape((4, n - 1) + y.shape[1:])
+
+
+def evaluate(knots, coefficients, t, derivative: int = 0) -> np.ndarray:
+    """`CubicSpline.__call__` in NumPy: the spline (or its `derivative`) at times `t` `(M,)`,
+    `(M, *channels)`; the end intervals' polynomials extend beyond the knots."""
+    knots = np.asarray(knots, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)
+    k = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, knots.shape[0] - 2)
+    tau = (t - knots[k]).reshape(t.shape + (1,) * (coefficients.ndim - 2))
+    c0, c1, c2, c3 = (c[k] for c in coefficients)
+    if derivative == 0:
+        return c0 + tau * (c1 + tau * (c2 + tau * c3))
+    if derivative == 1:
+        return c1 + tau * (2 * c2 + 3 * tau * c3)
+    if derivative == 2:
+        return 2 * c2 + 6 * tau * c3
+    raise ValueError(f"derivative must be 0, 1 or 2, got {derivative}")
+
+
+def _tridiagonal_solve(lower, diag, upper, rhs):
+    """``s`` with ``lower_i s_{i−1} + diag_i s_i + upper_i s_{i+1} = rhs_i`` (Thomas' algorithm:
+    the interior rows of the spline system are diagonally dominant)."""
+    n = len(diag)
+    ratio = np.empty(n)
+    s = np.empty_like(rhs)
+    ratio[0], s[0] = upper[0] / diag[0], rhs[0] / diag[0]
+    for i in range(1, n):
+        w = diag[i] - lower[i] * ratio[i - 1]
+        ratio[i] = upper[i] / w
+        s[i] = (rhs[i] - lower[i] * s[i - 1]) / w
+    for i in range(n - 2, -1, -1):
+        s[i] -= ratio[i] * s[i + 1]
+    return s
