@@ -33,7 +33,7 @@ def test_numpy_fit_matches_scipy_not_a_knot(n):
         assert np.abs(evaluate(t, c, te, d) - ref(te, d)).max() <= 1e-11 * scale
     if n >= 4:
         spline, yd, ydd = interpolate(t, y)
-        np.testing.assert_allclose(np.asarray(spline(te)), ref(te), rtol=0, atol=1e-11 * np.abs(y).max())
+        np.testing.assert_allclose(np.asarray(spline(te)), ref(te), rtol=0, atol=1e-11 * np.abs(ref(te)).max())
         np.testing.assert_allclose(yd, ref(t, 1), rtol=0, atol=1e-11 * np.abs(ref(t, 1)).max())
         np.testing.assert_allclose(ydd, ref(t, 2), rtol=0, atol=1e-11 * np.abs(ref(t, 2)).max())
 
