@@ -304,11 +304,12 @@ def _analyze_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from gaitjax.programs import cache_dir
+    from gaitjax.programs import CACHE_MAX_MB, cache_dir
 
     where = cache_dir()
     epilog = (f"Compiled programs are kept in {where or '(nowhere: GAITJAX_CACHE=off)'} and reused by later runs; "
-              "GAITJAX_CACHE_DIR or --program-cache moves it, GAITJAX_CACHE=off turns it off.")  # fmt: skip
+              "GAITJAX_CACHE_DIR or --program-cache moves it, GAITJAX_CACHE=off turns it off, "
+              f"GAITJAX_CACHE_MAX_MB bounds it (default {CACHE_MAX_MB} MB; least recently used entries go first).")  # fmt: skip
     parser = argparse.ArgumentParser(prog="gaitjax", description=__doc__, epilog=epilog)
     commands = parser.add_subparsers(dest="command", required=True)
     demo = commands.add_parser("demo", help="project a noisy bundled trial onto its constraints")

@@ -20,7 +20,10 @@ payload; a corrupt or unreadable entry is reported by a warning and rebuilt, and
 directory only costs the next process its compile.
 
 Environment: ``GAITJAX_CACHE_DIR`` moves the cache (default ``$XDG_CACHE_HOME/gaitjax``, else
-``~/.cache/gaitjax``); ``GAITJAX_CACHE=off`` keeps programs in memory only.
+``~/.cache/gaitjax``); ``GAITJAX_CACHE=off`` keeps programs in memory only;
+``GAITJAX_CACHE_MAX_MB`` bounds its size (default `CACHE_MAX_MB`): after each store, the
+entries used longest ago are deleted until the rest fit (a load marks an entry as used), so the
+entries of older gaitjax or JAX versions age out.
 
 ```python
 values = FrameProgram("driver_values", per_frame_fn)(consts, frames)   # tuple of (T, …) arrays
@@ -47,8 +50,8 @@ import jax
 import numpy as np
 from jax.experimental import serialize_executable
 
-__all__ = ["CHUNK", "DENSE_CHUNK", "FrameProgram", "cache_dir", "chunk_by_method", "clear_memory", "stats",
-           "structure_digest"]
+__all__ = ["CACHE_MAX_MB", "CHUNK", "DENSE_CHUNK", "FrameProgram", "cache_dir", "chunk_by_method", "clear_memory",
+           "stats", "structure_digest"]
 
 #: Frames per call of a compiled program: large enough that per-call overhead vanishes, small
 #: enough that short trials waste little work on padding and one chunk's Jacobians stay small.
@@ -57,6 +60,11 @@ CHUNK = 128
 #: Frames per call on the dense reference paths, whose frames cost milliseconds each: short
 #: trials (tests, closed loops) are not padded to a whole `CHUNK`.
 DENSE_CHUNK = 8
+
+
+#: Default bound of the on-disk cache, MB (``GAITJAX_CACHE_MAX_MB``): a model's five programs
+#: take 5–10 MB.
+CACHE_MAX_MB = 500
 
 
 def chunk_by_method(options: dict) -> int:
@@ -268,6 +276,7 @@ class FrameProgram:
             loaded = _load(path, len(args))
             if loaded is not None:
                 _count("loaded")
+                _touch(path)
                 return loaded
         compiled = jax.jit(chunk_fn).lower(*args).compile()
         _count("compiled")
@@ -327,7 +336,43 @@ def _store(path: Path, compiled, n_in: int) -> None:
         tmp = path.with_suffix(f".tmp{os.getpid()}")
         tmp.write_bytes(_FORMAT + json.dumps(meta).encode() + b"\n" + payload)
         os.replace(tmp, path)
+        _prune(path.parent, keep=path)
     except Exception as e:  # noqa: BLE001  (the cache is an optimization: never fail the run for it)
         _warn_once(f"gaitjax: cannot write the program cache in {path.parent} ({type(e).__name__}: {e}); "
                    "programs are compiled again in every process. Set GAITJAX_CACHE_DIR to a writable "
                    "directory, or GAITJAX_CACHE=off")  # fmt: skip
+
+
+def _touch(path: Path) -> None:
+    """Mark a cache entry as just used (its modification time orders the pruning)."""
+    try:
+        os.utime(path)
+    except OSError:
+        pass  # a read-only cache still serves its entries
+
+
+def _prune(directory: Path, keep: Path) -> None:
+    """Delete the least recently used entries until the cache fits ``GAITJAX_CACHE_MAX_MB``."""
+    try:
+        limit = float(os.environ.get("GAITJAX_CACHE_MAX_MB", CACHE_MAX_MB)) * 1e6
+    except ValueError:
+        _warn_once(f"gaitjax: GAITJAX_CACHE_MAX_MB={os.environ['GAITJAX_CACHE_MAX_MB']!r} is not a number of "
+                   f"megabytes; using {CACHE_MAX_MB}")  # fmt: skip
+        limit = CACHE_MAX_MB * 1e6
+    entries = []
+    for entry in directory.glob("*.bin"):
+        try:
+            info = entry.stat()
+        except OSError:  # removed meanwhile by another process
+            continue
+        entries.append((info.st_mtime, info.st_size, entry))
+    total = sum(size for _, size, _ in entries)
+    for _, size, entry in sorted(entries, key=lambda e: e[0]):
+        if total <= limit:
+            break
+        if entry != keep:
+            try:
+                entry.unlink(missing_ok=True)
+            except OSError:  # another user's entry in a shared cache: leave it
+                continue
+            total -= size

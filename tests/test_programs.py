@@ -165,6 +165,31 @@ def test_entries_of_another_version_are_not_found(tmp_path, monkeypatch):
     assert len(list((tmp_path / "programs").iterdir())) == 2
 
 
+def test_the_cache_keeps_to_its_size_by_dropping_the_least_recently_used(tmp_path, monkeypatch):
+    monkeypatch.setenv("GAITJAX_CACHE_DIR", str(tmp_path))
+    entries = tmp_path / "programs"
+    program = programs.FrameProgram("probe_pruned", lambda c, f: (c * f,))
+
+    def build(width):  # another shape: another entry
+        program.executables.clear()
+        program(np.ones(width), np.ones((2, width)))
+        return max(entries.iterdir(), key=lambda p: p.stat().st_mtime_ns)
+
+    first, second = build(1), build(2)
+    size = first.stat().st_size
+    os.utime(second, (1, 1))  # used long ago ...
+    os.utime(first, (2, 2))
+    loaded = programs.stats()["loaded"]
+    build(1)  # ... and the first one loaded again: now the most recent
+    assert programs.stats()["loaded"] == loaded + 1 and first.stat().st_mtime > 2
+    monkeypatch.setenv("GAITJAX_CACHE_MAX_MB", str(2.5 * size / 1e6))  # room for two entries
+    third = build(3)
+    assert sorted(entries.iterdir()) == sorted([first, third])  # the least recently used went
+    monkeypatch.setenv("GAITJAX_CACHE_MAX_MB", "0")
+    fourth = build(4)
+    assert list(entries.iterdir()) == [fourth]  # the entry just written always stays
+
+
 def test_structure_digest_is_stable_and_tells_topologies_apart(body33, pendulum):
     a = programs.structure_digest(body33.model)
     assert a == programs.structure_digest(humanoid().model)
