@@ -206,12 +206,13 @@ def _analyze(args: argparse.Namespace) -> int:
     the plots written into `--out`; or the ISB running example (`--example isb-running`)."""
     from gaitjax.landmarks import load_marker_map
     from gaitjax.pipeline import analyze_trial
-    from gaitjax.report import write_outputs
+    from gaitjax.report import preload_plotting, write_outputs
 
     example = args.example or (None if args.markers else "walking")
     if example == "isb-running":
         return _analyze_isb(args)
     start = time.perf_counter()
+    preload_plotting()
     try:
         if example == "walking":
             from gaitjax.examples import walking_example

@@ -27,6 +27,7 @@ matplotlib is imported only here, and only its object-oriented `Figure` (never p
 from __future__ import annotations
 
 import os
+import threading
 
 import numpy as np
 
@@ -135,13 +136,29 @@ def _plot_fit(fit, png: str) -> None:
     _save(fig, png)
 
 
+def preload_plotting() -> threading.Thread:
+    """Import matplotlib's figure and Agg modules in a background thread, so that the import
+    (a third of a second) overlaps the analysis, whose compiled programs run outside the GIL,
+    instead of delaying the plots. Importing them again later waits for this import."""
+    def load():
+        import matplotlib.backends.backend_agg  # noqa: F401
+        import matplotlib.figure  # noqa: F401
+
+    thread = threading.Thread(target=load, name="gaitjax-matplotlib", daemon=True)
+    thread.start()
+    return thread
+
+
 def _figure(rows: int = 1, cols: int = 1, *, figsize, **kwargs):
     """A `matplotlib.figure.Figure` and its axes, outside pyplot (no GUI backend, no global
-    state), with fixed margins instead of a tight layout (which costs a draw per figure)."""
+    state), with fixed margins instead of a tight layout (which costs a draw per figure) and
+    at most five ticks per axis."""
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=figsize)
     axes = fig.subplots(rows, cols, **kwargs)
+    for ax in np.ravel(axes):
+        ax.locator_params(nbins=4)  # a few ticks a panel: readable, and most of a figure's drawing
     w, h = figsize
     fig.subplots_adjust(left=0.75 / w, right=1 - 0.2 / w, bottom=0.55 / h, top=1 - 0.35 / h,
                         wspace=0.3, hspace=0.35)  # fmt: skip

@@ -52,7 +52,8 @@ from jax import lax
 Pad = Literal["odd", "even", "constant"] | None
 
 _PASSES = 2  # forward and backward
-_BANK_ELEMENTS = 1 << 22  # samples × channels × cut-offs of one forward pass kept in memory
+_BANK_ELEMENTS = 1 << 19  # samples × channels × cut-offs per pass of a bank: cache-sized blocks
+_BLOCK = 32  # samples per block of `_section`
 
 
 class FilterError(ValueError):
@@ -146,7 +147,7 @@ def residual_rms(
     flat = moved.reshape(len(moved), -1)
     sos = np.stack([p[0] for p in plans])
     padlens = np.array([p[1] for p in plans])
-    # Bounded memory: the forward pass of a bank is kept whole for the backward one.
+    # Cut-offs in banks of bounded size: the forward pass of a bank is kept for the backward one.
     per_cutoff = (len(flat) + 2 * int(padlens.max())) * flat.shape[1]
     size = max(1, _BANK_ELEMENTS // per_cutoff)
     out = np.empty((len(cutoffs), flat.shape[1]))
@@ -305,28 +306,47 @@ def _zero_phase(x: np.ndarray, sos: np.ndarray, padlens: np.ndarray, pad: Pad) -
 
 
 def _cascade(sos: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Run each filter's cascade (transposed direct form II) over axis 0 of `x` `(L, F, C)`,
-    starting in the steady state of its first sample: `sos` `(F, n_sections, 6)`."""
-    y = np.empty_like(x)
-    v, tmp = np.empty_like(x[0]), np.empty_like(x[0])
-    sections = []
+    """Run each filter's cascade over axis 0 of `x` `(L, F, C)`, section after section, each
+    starting in the steady state of its first input sample: `sos` `(F, n_sections, 6)`."""
     for s in range(sos.shape[1]):
-        b0, b1, b2, _, a1, a2 = (np.ascontiguousarray(sos[:, s, k, None]) for k in range(6))
-        zi = steady_state(sos[:, s])  # (F, 2): each filter's section s
-        sections.append((b0, b1, b2, a1, a2, zi[:, :1] * x[0], zi[:, 1:] * x[0]))
-    for i in range(len(x)):
-        v[...] = x[i]
-        for b0, b1, b2, a1, a2, z0, z1 in sections:
-            out = np.multiply(b0, v, out=tmp)
-            out += z0  # y = b₀ v + z₀
-            np.multiply(b1, v, out=z0)
-            z0 += z1
-            z0 -= a1 * out  # z₀ ← b₁ v − a₁ y + z₁
-            np.multiply(b2, v, out=z1)
-            z1 -= a2 * out  # z₁ ← b₂ v − a₂ y
-            v, tmp = out, v
-        y[i] = v
-    return y
+        x = _section(sos[:, s], x)
+    return x
+
+
+def _section(sos: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """One second-order section per filter, `sos` `(F, 6)`, over `x` `(L, F, C)`, in blocks of
+    `_BLOCK` samples.
+
+    In transposed direct form II the state ``z = (z₀, z₁)`` evolves as ``z ← A z + g v`` with
+    ``A = [[−a₁, 1], [−a₂, 0]]``, ``g = (b₁ − a₁ b₀, b₂ − a₂ b₀)``, and ``y = z₀ + b₀ v``. Over a
+    block of ``n`` samples that is linear in the block's input and its starting state:
+    ``y = O z + H v`` (``O`` rows ``e₀ᵀ Aᵏ``, ``H`` lower triangular Toeplitz of the impulse
+    response) and ``z ← Aⁿ z + R v`` (``R`` columns ``A^(n−1−j) g``) — a few matrix products per
+    block instead of a Python step per sample."""
+    L, F, C = x.shape
+    n = min(_BLOCK, L)
+    b0, b1, b2, _, a1, a2 = sos.T
+    A = np.zeros((F, 2, 2))
+    A[:, 0, 0], A[:, 0, 1], A[:, 1, 0] = -a1, 1.0, -a2
+    g = np.stack([b1 - a1 * b0, b2 - a2 * b0], axis=1)  # (F, 2)
+    powers = [np.broadcast_to(np.eye(2), (F, 2, 2))]  # Aᵏ, k = 0 … n
+    for _ in range(n):
+        powers.append(A @ powers[-1])
+    observe = np.stack([p[:, 0, :] for p in powers[:n]], axis=1)  # (F, n, 2): e₀ᵀ Aᵏ
+    impulse = np.concatenate([b0[:, None], np.einsum("fki,fi->fk", observe[:, : n - 1], g)], axis=1)  # (F, n)
+    lag = np.arange(n)[:, None] - np.arange(n)[None]
+    toeplitz = np.where(lag >= 0, impulse[:, np.clip(lag, 0, None)], 0.0)  # (F, n, n)
+    reach = np.stack([np.einsum("fij,fj->fi", powers[n - 1 - j], g) for j in range(n)], axis=2)  # (F, 2, n)
+    z = steady_state(sos)[..., None] * x[0][:, None, :]  # (F, 2, C)
+    v = x.transpose(1, 0, 2)  # (F, L, C)
+    y = np.empty_like(v)
+    for start in range(0, L, n):
+        block = v[:, start : start + n]
+        m = block.shape[1]
+        y[:, start : start + m] = observe[:, :m] @ z + toeplitz[:, :m, :m] @ block
+        if start + n < L:
+            z = powers[n] @ z + reach @ block
+    return y.transpose(1, 0, 2)
 
 
 def _static(a: np.ndarray) -> tuple[tuple[float, ...], ...]:
