@@ -16,7 +16,12 @@ paths = write_outputs(result, "out/")
   model's anatomical angles in degrees).
 - `moments.sto`, `kinematics.sto`: the same two tables as OpenSim storage files (`inDegrees`
   set as the angles are), for OpenSim's plotter and tools.
-- `summary.json`: subject, cut-offs, constraint violation, convergence, checks, timings.
+- `summary.json`: subject, cut-offs, constraint violation, convergence, checks, timings, and
+  the gait cycle (events and strides per side, stance %).
+- `events.csv`: heel strikes and toe offs (`side, event, time [s], frame, source`: ``plate``
+  or ``kinematic``; `gaitjax.cycles`); `cycles.csv`: hip, knee and ankle moments (N·m, N·m/kg)
+  and angles (deg) over each stride, long format (`subject, trial, side, stride, percent,
+  variable, value`); `cycles.png`: their mean ± SD per side, toe off marked.
 - with a fit (`gaitjax analyze --fit`): `fit.json`, `fit.png`.
 - `moments.png` (per side: hip, knee, ankle and support moments of the four variants, the
   paper's Figs 10–13), `residuals.png` (base residuals), `constraints.png` (max|Φ|).
@@ -26,11 +31,14 @@ matplotlib is imported only here, and only its object-oriented `Figure` (never p
 
 from __future__ import annotations
 
+import csv
 import os
 import threading
+from pathlib import Path
 
 import numpy as np
 
+from .cycles import ANGLES, MOMENTS, PERCENT, GaitCycles, gait_cycles
 from .io import write_csv, write_json_summary, write_sto
 from .io.trial import Table
 from .kinematics import driver_histories
@@ -75,10 +83,12 @@ def _kinematics_table(result: Result) -> Table:
     return _table(cols)
 
 
-def write_outputs(result: Result, out, *, truth: dict[str, np.ndarray] | None = None, fit=None) -> list[str]:
+def write_outputs(result: Result, out, *, truth: dict[str, np.ndarray] | None = None, fit=None,
+                  subject: str = "subject", trial: str | None = None) -> list[str]:
     """Write every table, `summary.json` and the plots of `result` into directory `out`.
 
     `truth`: optional ``hip``/``knee``/``ankle`` `(T,)` moments of the first side, drawn too.
+    `subject`, `trial`: the names in `cycles.csv` (default trial: the marker file's name).
     `fit`: a `gaitjax.pipeline.SubjectFit` (then `result` is the fitted one): adds `fit.json`
     (parameters before and after, objective history, each term's share, base residuals before
     and after) and `fit.png` (the objective's history).
@@ -117,7 +127,13 @@ def write_outputs(result: Result, out, *, truth: dict[str, np.ndarray] | None = 
     write_csv(path("kinematics.csv"), kinematics)
     write_sto(path("kinematics.sto"), kinematics, name="gaitjax consistent kinematics",
               in_degrees=result.angles is not None)  # fmt: skip
-    write_json_summary(path("summary.json"), result.summary())
+    cycles = gait_cycles(result)
+    write_json_summary(path("summary.json"), result.summary() | {"gait_cycle": cycles.summary()})
+    _write_events(path("events.csv"), cycles)
+    trial = trial or Path(str(result.subject.get("markers") or "trial")).stem
+    _write_rows(path("cycles.csv"), ("subject", "trial", "side", "stride", "percent", "variable", "value"),
+                cycles.rows(subject, trial))
+    _plot_cycles(result, cycles, path("cycles.png"))
     _plot_moments(result, path("moments.png"), truth)
     _plot_residuals(result, path("residuals.png"))
     _plot_constraints(result, path("constraints.png"))
@@ -125,6 +141,52 @@ def write_outputs(result: Result, out, *, truth: dict[str, np.ndarray] | None = 
         write_json_summary(path("fit.json"), fit.summary())
         _plot_fit(fit, path("fit.png"))
     return paths
+
+
+def _write_rows(path: str, header, rows) -> None:
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(header)
+        writer.writerows([*row[:-1], f"{row[-1]:.12g}"] for row in rows)
+
+
+def _write_events(path: str, cycles: GaitCycles) -> None:
+    rows = ([e.side, e.kind, f"{e.time:.6f}", e.frame, e.source] for e in cycles.events)
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(("side", "event", "time [s]", "frame", "source"))
+        writer.writerows(rows)
+
+
+def _plot_cycles(result: Result, cycles: GaitCycles, png: str) -> None:
+    """Hip, knee and ankle moments (N·m/kg when the mass is known) and angles over the gait
+    cycle: mean ± SD per side, the mean toe off as a dashed line (stance before, swing after)."""
+    fig, axes = _figure(2, 3, figsize=(13, 6.4), sharex=True)
+    colours = {"r": "tab:red", "l": "tab:blue"}
+    per_kg = "_per_kg" if any(v.endswith("_per_kg") for v in cycles.variables()) else ""
+    for col, joint in enumerate(("hip", "knee", "ankle")):
+        for row, variable in enumerate((MOMENTS[joint] + per_kg, f"{joint}_{ANGLES[joint]}_angle")):
+            ax = axes[row, col]
+            ax.set_title(variable.replace("_", " "), fontsize=9)
+            for side in result.sides:
+                if (side, variable) not in cycles.curves:
+                    continue
+                mean, sd = cycles.mean_sd(side, variable)
+                n = len(cycles.curves[(side, variable)])
+                ax.fill_between(PERCENT, mean - sd, mean + sd, color=colours[side], alpha=0.2, lw=0)
+                ax.plot(PERCENT, mean, color=colours[side], label=f"{side} ({n} stride{'s' * (n > 1)})")
+                stance = np.nanmean([s.stance_percent for s in cycles.strides if s.side == side])
+                if np.isfinite(stance):
+                    ax.axvline(stance, color=colours[side], ls="--", lw=0.8)
+                ax.set_ylabel(cycles.units[variable])
+    for ax in axes[-1]:
+        ax.set_xlabel("gait cycle (%): stance | swing at the dashed toe off")
+        ax.set_xlim(0, 100)
+    if cycles.curves:
+        axes[0, 0].legend(fontsize=8)
+    else:
+        fig.text(0.5, 0.5, "no complete stride (heel strike to heel strike) in this trial", ha="center")
+    _save(fig, png)
 
 
 def _plot_fit(fit, png: str) -> None:

@@ -21,7 +21,7 @@ pytestmark = pytest.mark.slow
 
 FILES = ["moments.csv", "moments_nonconsistent.csv", "moments_consistent_positions.csv", "moments_drivers.csv",
          "reactions.csv", "residuals.csv", "kinematics.csv", "moments.sto", "kinematics.sto", "summary.json",
-         "moments.png", "residuals.png", "constraints.png"]  # fmt: skip
+         "moments.png", "residuals.png", "constraints.png", "events.csv", "cycles.csv", "cycles.png"]  # fmt: skip
 
 
 @pytest.fixture(scope="module")
