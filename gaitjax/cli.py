@@ -310,7 +310,8 @@ def main(argv: list[str] | None = None) -> int:
     where = cache_dir()
     epilog = (f"Compiled programs are kept in {where or '(nowhere: GAITJAX_CACHE=off)'} and reused by later runs; "
               "GAITJAX_CACHE_DIR or --program-cache moves it, GAITJAX_CACHE=off turns it off, "
-              f"GAITJAX_CACHE_MAX_MB bounds it (default {CACHE_MAX_MB} MB; least recently used entries go first).")  # fmt: skip
+              f"GAITJAX_CACHE_MAX_MB bounds it (default {CACHE_MAX_MB} MB; least recently used entries go "
+              "first).")  # fmt: skip
     parser = argparse.ArgumentParser(prog="gaitjax", description=__doc__, epilog=epilog)
     commands = parser.add_subparsers(dest="command", required=True)
     demo = commands.add_parser("demo", help="project a noisy bundled trial onto its constraints")

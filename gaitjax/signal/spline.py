@@ -149,7 +149,8 @@ def not_a_knot(t, y) -> np.ndarray:
         diag = np.concatenate([h[1:2], 2 * (h[:-1] + h[1:]), h[-2:-1]])
         upper = np.concatenate([[d0], h[:-1], [0.0]])
         s = _tridiagonal_solve(lower, diag, upper, rhs)
-    c = np.stack([y2[:-1], s[:-1], (3 * m - 2 * s[:-1] - s[1:]) / h[:, None], (s[:-1] + s[1:] - 2 * m) / h[:, None] ** 2])
+    h = h[:, None]
+    c = np.stack([y2[:-1], s[:-1], (3 * m - 2 * s[:-1] - s[1:]) / h, (s[:-1] + s[1:] - 2 * m) / h**2])
     return c.reshape((4, n - 1) + y.shape[1:])
 
 
