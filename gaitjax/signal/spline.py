@@ -42,21 +42,7 @@ class CubicSpline:
 
     def __call__(self, t: jax.Array, derivative: int = 0) -> jax.Array:
         """Value (or `derivative` 1, 2, 3) at times `t` (any shape) → `t.shape + channels`."""
-        knots, coefficients = jnp.asarray(self.knots), jnp.asarray(self.coefficients)  # NumPy ones too
-        t = jnp.asarray(t, dtype=knots.dtype)
-        k = jnp.clip(jnp.searchsorted(knots, t, side="right") - 1, 0, knots.shape[0] - 2)
-        tau = t - knots[k]
-        tau = tau.reshape(tau.shape + (1,) * (coefficients.ndim - 2))
-        c0, c1, c2, c3 = (c[k] for c in coefficients)
-        if derivative == 0:
-            return c0 + tau * (c1 + tau * (c2 + tau * c3))
-        if derivative == 1:
-            return c1 + tau * (2.0 * c2 + 3.0 * tau * c3)
-        if derivative == 2:
-            return 2.0 * c2 + 6.0 * tau * c3
-        if derivative == 3:
-            return jnp.broadcast_to(6.0 * c3, tau.shape[: t.ndim] + c3.shape[t.ndim :])
-        raise ValueError(f"derivative must be 0, 1, 2 or 3, got {derivative}")
+        return _evaluate(jnp, self.knots, self.coefficients, t, derivative)
 
 
 def fit_spline(t: jax.Array, y: jax.Array) -> CubicSpline:
@@ -155,20 +141,27 @@ def not_a_knot(t, y) -> np.ndarray:
 
 
 def evaluate(knots, coefficients, t, derivative: int = 0) -> np.ndarray:
-    """`CubicSpline.__call__` in NumPy: the spline (or its `derivative`) at times `t` `(M,)`,
-    `(M, *channels)`; the end intervals' polynomials extend beyond the knots."""
-    knots = np.asarray(knots, dtype=np.float64)
-    t = np.asarray(t, dtype=np.float64)
-    k = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, knots.shape[0] - 2)
+    """`CubicSpline.__call__` in NumPy: the spline (or its `derivative`) at times `t`; the end
+    intervals' polynomials extend beyond the knots."""
+    return _evaluate(np, knots, coefficients, t, derivative)
+
+
+def _evaluate(xp, knots, coefficients, t, derivative: int):
+    """The spline at `t` with the array namespace `xp` (NumPy, or JAX inside traced code)."""
+    knots, coefficients = xp.asarray(knots), xp.asarray(coefficients)
+    t = xp.asarray(t, dtype=knots.dtype)
+    k = xp.clip(xp.searchsorted(knots, t, side="right") - 1, 0, knots.shape[0] - 2)
     tau = (t - knots[k]).reshape(t.shape + (1,) * (coefficients.ndim - 2))
     c0, c1, c2, c3 = (c[k] for c in coefficients)
     if derivative == 0:
         return c0 + tau * (c1 + tau * (c2 + tau * c3))
     if derivative == 1:
-        return c1 + tau * (2 * c2 + 3 * tau * c3)
+        return c1 + tau * (2.0 * c2 + 3.0 * tau * c3)
     if derivative == 2:
-        return 2 * c2 + 6 * tau * c3
-    raise ValueError(f"derivative must be 0, 1 or 2, got {derivative}")
+        return 2.0 * c2 + 6.0 * tau * c3
+    if derivative == 3:
+        return xp.broadcast_to(6.0 * c3, tau.shape[: t.ndim] + c3.shape[t.ndim :])
+    raise ValueError(f"derivative must be 0, 1, 2 or 3, got {derivative}")
 
 
 def _tridiagonal_solve(lower, diag, upper, rhs):
