@@ -143,50 +143,6 @@ def _print_warnings(result) -> None:
         print(f"warning: {w}")
 
 
-def _read_markers(path: str, up: str | None):
-    from gaitjax.io import read_c3d, read_csv_markers, read_trc
-
-    ext = path.lower().rsplit(".", 1)[-1]
-    signed = None if up is None else "+" + up
-    if ext == "c3d":
-        return read_c3d(path, up=signed).markers
-    if ext == "trc":
-        return read_trc(path, up=signed or "+y")
-    if ext == "csv":
-        return read_csv_markers(path, up=signed or "+y")
-    raise ValueError(f"{path}: unknown marker file type .{ext}; give a .c3d, .trc or .csv file")
-
-
-def _read_forces(path: str, up: str | None):
-    from gaitjax.io import read_c3d, read_csv_reactions, read_grf_mot
-
-    ext = path.lower().rsplit(".", 1)[-1]
-    if ext == "c3d":
-        return [p.reactions for p in read_c3d(path, up=None if up is None else "+" + up).plates]
-    if ext == "mot":
-        return list(read_grf_mot(path).values())
-    if ext == "csv":
-        return read_csv_reactions(path, up="+" + (up or "y"))
-    raise ValueError(f"{path}: unknown force file type .{ext}; give a .c3d, .mot or .csv file")
-
-
-def _guess_map(trial):
-    from gaitjax.landmarks import BUILTIN_MAPS, builtin_map
-
-    for name in BUILTIN_MAPS:
-        m = builtin_map(name)
-        try:
-            for n in m.markers():
-                trial.index(m.resolve(n, trial.names))
-        except KeyError:  # a MarkerError: absent or repeated
-            continue
-        return m
-    raise ValueError(
-        f"{trial.source}: unknown marker set (none of the bundled maps {', '.join(BUILTIN_MAPS)} finds all its "
-        "markers there); write a marker map for it and pass --marker-map MAP.toml"
-    )
-
-
 def _cutoff(value: str) -> str | float:
     """`--cutoff`: ``residual`` or a positive frequency (Hz)."""
     if value == "residual":
@@ -204,7 +160,8 @@ def _analyze(args: argparse.Namespace) -> int:
     """A lab trial through the whole-body pipeline (`gaitjax.pipeline.analyze_trial`) — the
     bundled walking trial, or `--markers`/`--forces` files — with every table, the summary and
     the plots written into `--out`; or the ISB running example (`--example isb-running`)."""
-    from gaitjax.landmarks import load_marker_map
+    from gaitjax.io import read_forces, read_markers
+    from gaitjax.landmarks import guess_marker_map, load_marker_map
     from gaitjax.pipeline import analyze_trial
     from gaitjax.report import preload_plotting, write_outputs
 
@@ -226,10 +183,10 @@ def _analyze(args: argparse.Namespace) -> int:
         else:
             if not args.forces or args.mass is None or args.height is None:
                 raise ValueError("--markers needs --forces, --mass and --height too")
-            markers = _read_markers(args.markers, args.up)
-            plates = _read_forces(args.forces, args.up or markers.up.lstrip("+-"))
-            static = _read_markers(args.static, args.up) if args.static else None
-            marker_map = load_marker_map(args.marker_map) if args.marker_map else _guess_map(markers)
+            markers = read_markers(args.markers, args.up)
+            plates = read_forces(args.forces, args.up or markers.up.lstrip("+-"))
+            static = read_markers(args.static, args.up) if args.static else None
+            marker_map = load_marker_map(args.marker_map) if args.marker_map else guess_marker_map(markers)
             mass, height = args.mass, args.height
         result = analyze_trial(markers, plates, marker_map=marker_map, static=static, mass=mass, height=height,
                                model=args.model, side=args.side, segments=args.segments,

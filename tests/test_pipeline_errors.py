@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 import gaitjax.pipeline as pipeline
-from gaitjax.cli import _guess_map, main
+from gaitjax.cli import main
+from gaitjax.landmarks import guess_marker_map
 from gaitjax.examples import walking_example
 from gaitjax.io import (
     AssignmentError,
@@ -291,12 +292,12 @@ def test_cli_unknown_marker_set(walking, tmp_path, capsys):
 
 
 def test_guess_map_recognises_the_bundled_sets(walking):
-    assert _guess_map(walking.markers).source == "bundled map 'opensim-gait2354'"
-    assert _guess_map(read_c3d(GAIT_RAW).markers).source == "bundled map 'plug-in-gait-lower'"
+    assert guess_marker_map(walking.markers).source == "bundled map 'opensim-gait2354'"
+    assert guess_marker_map(read_c3d(GAIT_RAW).markers).source == "bundled map 'plug-in-gait-lower'"
 
 
 def test_guess_map_honours_aliases():
-    assert _guess_map(read_c3d(BMC).markers).source == "bundled map 'plug-in-gait-lower'"
+    assert guess_marker_map(read_c3d(BMC).markers).source == "bundled map 'plug-in-gait-lower'"
 
 
 def test_cli_usage_errors(tmp_path, capsys):

@@ -15,6 +15,7 @@ from .errors import (
     TimeBaseError,
     UnitsError,
 )
+from .files import read_forces, read_markers
 from .opensim import read_grf_mot, read_sto, write_grf_mot, write_sto
 from .plates import (
     Contact,
@@ -48,6 +49,8 @@ __all__ = [
     "assign_plates",
     "default_foot_markers",
     "foot_reactions",
+    "read_forces",
+    "read_markers",
     "lab_rotation",
     "reactions_from_wrench",
     "read_c3d",

@@ -3,7 +3,8 @@ segment clusters calibrated on a static trial. NumPy, at the edge of the core li
 """
 
 from .centres import HIP_METHODS, Cluster, calibrate_cluster, hip_centre, pelvis_frame
-from .markermap import BUILTIN_MAPS, MarkerMap, MarkerMapError, PointRule, builtin_map, load_marker_map
+from .markermap import (BUILTIN_MAPS, MarkerMap, MarkerMapError, PointRule, builtin_map, guess_marker_map,
+                        load_marker_map)
 from .points import Landmarks, anatomical_points
 
 __all__ = [
@@ -16,6 +17,7 @@ __all__ = [
     "PointRule",
     "anatomical_points",
     "builtin_map",
+    "guess_marker_map",
     "calibrate_cluster",
     "hip_centre",
     "load_marker_map",

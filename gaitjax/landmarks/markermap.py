@@ -49,7 +49,8 @@ from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 
-__all__ = ["BUILTIN_MAPS", "MarkerMap", "MarkerMapError", "PointRule", "VectorRule", "builtin_map", "load_marker_map"]
+__all__ = ["BUILTIN_MAPS", "MarkerMap", "MarkerMapError", "PointRule", "VectorRule", "builtin_map", "guess_marker_map",
+           "load_marker_map"]
 
 #: Bundled maps: name → file in `gaitjax/landmarks/maps/`.
 BUILTIN_MAPS = {
@@ -315,3 +316,19 @@ def _check_order(rules: Mapping[str, PointRule], where: str) -> None:
 
     for n in rules:
         visit(n, ())
+
+
+def guess_marker_map(trial) -> MarkerMap:
+    """The first bundled map (`BUILTIN_MAPS`) whose every marker `trial` (a `MarkerTrial`) has."""
+    for name in BUILTIN_MAPS:
+        m = builtin_map(name)
+        try:
+            for n in m.markers():
+                trial.index(m.resolve(n, trial.names))
+        except KeyError:  # a MarkerError: absent or repeated
+            continue
+        return m
+    raise MarkerMapError(
+        f"{trial.source}: unknown marker set (none of the bundled maps {', '.join(BUILTIN_MAPS)} finds all its "
+        "markers there); write a marker map for it and pass it (--marker-map MAP.toml)"
+    )
