@@ -6,6 +6,7 @@ import argparse
 import os
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -223,6 +224,46 @@ def _analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+def _batch(args: argparse.Namespace) -> int:
+    """`gaitjax batch`: the manifest's trials here, on a local Dask cluster (`--workers`) or on
+    a running scheduler (`--scheduler`); one line per failed trial, then the totals."""
+    from gaitjax import batch
+
+    start = time.perf_counter()
+    try:
+        manifest = batch.load_manifest(args.manifest)
+    except batch.ManifestError as e:
+        print(f"gaitjax batch: {e}", file=sys.stderr)
+        return 2
+    client = None
+    try:
+        if args.workers:
+            if args.workers < 1:
+                raise ValueError(f"--workers must be at least 1, got {args.workers}")
+            client = batch.local_client(args.workers)
+        elif args.scheduler:
+            from distributed import Client
+
+            client = Client(args.scheduler)
+        cohort = batch.run(manifest, args.out, client=client, progress=not args.no_progress)
+    except (ImportError, ValueError, OSError) as e:
+        print(f"gaitjax batch: {e}", file=sys.stderr)
+        return 2
+    finally:
+        if client is not None:
+            cluster = client.cluster if args.workers else None
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    for row in cohort.failed:
+        print(f"failed: {row['subject']}/{row['trial']}: {row['error']}")
+    ok = len(cohort.rows) - len(cohort.failed)
+    print(f"{ok} of {len(cohort.rows)} trials analysed ({len(cohort.skipped)} already complete), "
+          f"{len(cohort.failed)} failed; cohort tables and plots in {Path(args.out) / 'cohort'}; "
+          f"{time.perf_counter() - start:.1f} s")
+    return 1 if cohort.failed else 0
+
+
 def _fit(args: argparse.Namespace) -> int:
     """`gaitjax analyze --fit`: the analysis with segment masses and centres of mass fitted to
     the base residuals."""
@@ -292,6 +333,16 @@ def main(argv: list[str] | None = None) -> int:
                               epilog=epilog)  # fmt: skip
     _analyze_arguments(fit)
     fit.set_defaults(run=_fit)
+    batch = commands.add_parser("batch", help="a cohort: every trial of a manifest, tables and plots per trial and "
+                                "for the cohort", epilog=epilog)  # fmt: skip
+    batch.add_argument("manifest", help="TOML manifest of subjects and trials (see gaitjax.batch.manifest)")
+    batch.add_argument("--out", required=True, help="folder: <subject>/<trial>/ per trial, cohort/ for the cohort")
+    where_to = batch.add_mutually_exclusive_group()
+    where_to.add_argument("--workers", type=int, help="run on a local Dask cluster of this many processes")
+    where_to.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask scheduler (tcp://host:8786)")
+    batch.add_argument("--no-progress", action="store_true", help="no progress bar")
+    batch.add_argument("--program-cache", metavar="DIR|off", help="as for analyze")
+    batch.set_defaults(run=_batch)
     args = parser.parse_args(argv)
     cache = getattr(args, "program_cache", None)
     if cache is not None:

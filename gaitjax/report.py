@@ -44,7 +44,7 @@ from .io.trial import Table
 from .kinematics import driver_histories
 from .pipeline import VARIANTS, Result
 
-__all__ = ["write_outputs"]
+__all__ = ["plot_cycles", "preload_plotting", "write_outputs"]
 
 _LABELS = {"consistent": "consistent", "drivers": "consistent, drivers' splines", "nonconsistent": "non-consistent",
            "mixed": "consistent positions"}  # fmt: skip
@@ -133,7 +133,7 @@ def write_outputs(result: Result, out, *, truth: dict[str, np.ndarray] | None = 
     trial = trial or Path(str(result.subject.get("markers") or "trial")).stem
     _write_rows(path("cycles.csv"), ("subject", "trial", "side", "stride", "percent", "variable", "value"),
                 cycles.rows(subject, trial))
-    _plot_cycles(result, cycles, path("cycles.png"))
+    plot_cycles(cycles, path("cycles.png"))
     _plot_moments(result, path("moments.png"), truth)
     _plot_residuals(result, path("residuals.png"))
     _plot_constraints(result, path("constraints.png"))
@@ -158,17 +158,20 @@ def _write_events(path: str, cycles: GaitCycles) -> None:
         writer.writerows(rows)
 
 
-def _plot_cycles(result: Result, cycles: GaitCycles, png: str) -> None:
-    """Hip, knee and ankle moments (N·m/kg when the mass is known) and angles over the gait
-    cycle: mean ± SD per side, the mean toe off as a dashed line (stance before, swing after)."""
+def plot_cycles(cycles: GaitCycles, png: str, *, title: str | None = None) -> None:
+    """`cycles.png`: hip, knee and ankle moments (N·m/kg when the mass is known) and angles over
+    the gait cycle, mean ± SD per side over the strides, the mean toe off as a dashed line
+    (stance before, swing after)."""
     fig, axes = _figure(2, 3, figsize=(13, 6.4), sharex=True)
+    if title:
+        fig.suptitle(title, fontsize=10)
     colours = {"r": "tab:red", "l": "tab:blue"}
     per_kg = "_per_kg" if any(v.endswith("_per_kg") for v in cycles.variables()) else ""
     for col, joint in enumerate(("hip", "knee", "ankle")):
         for row, variable in enumerate((MOMENTS[joint] + per_kg, f"{joint}_{ANGLES[joint]}_angle")):
             ax = axes[row, col]
             ax.set_title(variable.replace("_", " "), fontsize=9)
-            for side in result.sides:
+            for side in ("r", "l"):
                 if (side, variable) not in cycles.curves:
                     continue
                 mean, sd = cycles.mean_sd(side, variable)

@@ -1,0 +1,75 @@
+"""The cohort's own outputs, in ``OUT/cohort/``, built from the trials' files (so that trials
+finished in an earlier run count too):
+
+- ``summary.csv``: one row per trial — status and error, frames, cut-off, max|Φ| after the
+  projection, convergence, flagged frames, peak base residuals, peak plantarflexor moments,
+  strides per side, seconds;
+- ``cycles.csv``: every trial's ``cycles.csv`` rows in one long table;
+- ``cycles.png`` (all strides of the cohort) and ``<subject>_cycles.png`` (each subject's):
+  mean ± SD per side over the gait cycle.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from ..cycles import PERCENT, GaitCycles, Stride
+from ..report import plot_cycles
+
+__all__ = ["read_cycles", "write_cohort"]
+
+_UNITS = {"_per_kg": "N·m/kg", "_moment": "N·m", "_angle": "deg"}
+
+
+def write_cohort(out: Path, rows) -> None:
+    """Write ``out/cohort/`` from the trials' rows and their output folders."""
+    folder = Path(out) / "cohort"
+    folder.mkdir(parents=True, exist_ok=True)
+    columns = list(dict.fromkeys(k for row in rows for k in row))
+    with open(folder / "summary.csv", "w", newline="", encoding="utf-8") as fh:
+        writer = csv.DictWriter(fh, columns)
+        writer.writeheader()
+        writer.writerows(rows)
+    trials = [Path(out) / r["subject"] / r["trial"] for r in rows if r["status"] == "ok"]
+    with open(folder / "cycles.csv", "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(("subject", "trial", "side", "stride", "percent", "variable", "value"))
+        for trial in trials:
+            with open(trial / "cycles.csv", newline="", encoding="utf-8") as src:
+                writer.writerows(list(csv.reader(src))[1:])
+    by_subject = defaultdict(list)
+    for trial in trials:
+        by_subject[trial.parent.name].append(trial)
+    for subject, folders in by_subject.items():
+        plot_cycles(read_cycles(folders), str(folder / f"{subject}_cycles.png"),
+                    title=f"{subject}: {len(folders)} trial(s)")  # fmt: skip
+    plot_cycles(read_cycles(trials), str(folder / "cycles.png"),
+                title=f"cohort: {len(by_subject)} subject(s), {len(trials)} trial(s)")  # fmt: skip
+
+
+def read_cycles(trials) -> GaitCycles:
+    """The strides of the trials' output folders (their ``cycles.csv`` and the stance % of their
+    ``summary.json``) as one `GaitCycles`, each stride normalized to [0, 1] s."""
+    curves: dict[tuple[str, str], list[np.ndarray]] = defaultdict(list)
+    strides = []
+    for trial in trials:
+        series: dict[tuple[str, str, int], np.ndarray] = {}
+        with open(Path(trial) / "cycles.csv", newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))[1:]
+        for _, _, side, stride, percent, variable, value in rows:
+            key = (side, variable, int(stride))
+            series.setdefault(key, np.full(len(PERCENT), np.nan))[int(float(percent))] = float(value)
+        for (side, variable, _), curve in sorted(series.items()):
+            curves[(side, variable)].append(curve)
+        gait = json.loads((Path(trial) / "summary.json").read_text()).get("gait_cycle", {})
+        for side, info in gait.items():
+            for number, stance in enumerate(info["stance_percent"], start=1):
+                toe_off = stance / 100 if stance is not None and np.isfinite(stance) else None
+                strides.append(Stride(side, number, 0.0, 1.0, toe_off))
+    units = {v: next(u for suffix, u in _UNITS.items() if v.endswith(suffix)) for _, v in curves}
+    return GaitCycles([], strides, {k: np.stack(v) for k, v in curves.items()}, units)

@@ -1,0 +1,197 @@
+"""The cohort manifest (TOML): subjects, their trials, and how each is analysed.
+
+```toml
+[defaults]                      # optional: for every trial unless it says otherwise
+model = "whole-body"            # or "sagittal" (then also side = "r" | "l")
+cutoff = "residual"             # or a frequency in Hz
+
+[subjects.S01]
+mass = 72.6                     # kg (required)
+height = 1.80                   # m (required)
+static = "S01/static.trc"       # optional: standing trial for the marker map's clusters
+marker_map = "opensim-gait2354" # optional: a bundled map's name or a TOML file; else guessed
+segments = "S01/segments.toml"  # optional: measured segment properties
+
+[subjects.S01.trials.walk1]
+markers = "S01/walk1.trc"       # .c3d, .trc or .csv (required)
+forces = "S01/walk1_grf.mot"    # .c3d, .mot (+ its .xml) or .csv (required)
+```
+
+Paths are relative to the manifest's folder. `load_manifest` refuses, before any work starts,
+unknown keys, missing or ill-typed values, names that cannot be folder names, and files that
+do not exist — naming the manifest's line.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["Manifest", "ManifestError", "TrialSpec", "load_manifest"]
+
+_SUBJECT_KEYS = {"mass": float, "height": float, "static": Path, "marker_map": str, "segments": Path, "trials": dict}
+_TRIAL_KEYS = {"markers": Path, "forces": Path, "model": str, "side": str, "cutoff": (str, float), "up": str}
+_MODELS = ("whole-body", "sagittal")
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+
+
+class ManifestError(ValueError):
+    """A manifest that cannot be run as written."""
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """Everything one trial's analysis needs (paths absolute)."""
+
+    subject: str
+    trial: str
+    markers: Path
+    forces: Path
+    mass: float
+    height: float
+    static: Path | None = None
+    marker_map: str | None = None
+    segments: Path | None = None
+    model: str = "whole-body"
+    side: str = "r"
+    cutoff: str | float = "residual"
+    up: str | None = None
+
+    @property
+    def name(self) -> str:
+        return f"{self.subject}/{self.trial}"
+
+
+@dataclass(frozen=True)
+class Manifest:
+    """The cohort: `trials` in the manifest's order; `source` its path."""
+
+    source: Path
+    trials: tuple[TrialSpec, ...] = field(default_factory=tuple)
+
+    @property
+    def subjects(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(t.subject for t in self.trials))
+
+
+def load_manifest(path) -> Manifest:
+    """Read and check the manifest at `path` (module docstring); raises `ManifestError`."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ManifestError(f"{path}: cannot read the manifest ({e.strerror or e})") from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:  # names the line and column itself (duplicate tables too)
+        raise ManifestError(f"{path}: not valid TOML: {e}") from None
+    where = _Locator(path, text)
+    unknown = set(doc) - {"defaults", "subjects"}
+    if unknown:
+        raise where.error(sorted(unknown)[0], None, f"unknown section(s) {sorted(unknown)}; use [defaults] and "
+                                                   "[subjects.<name>]")  # fmt: skip
+    defaults = _section(doc.get("defaults", {}), _TRIAL_KEYS, "defaults", where)
+    subjects = doc.get("subjects")
+    if not isinstance(subjects, dict) or not subjects:
+        raise where.error("subjects", None, "no [subjects.<name>] tables: a cohort needs at least one subject")
+    root = path.parent
+    trials = []
+    for subject, spec in subjects.items():
+        header = f"subjects.{subject}"
+        _check_name(subject, header, where)
+        if not isinstance(spec, dict):
+            raise where.error(header, None, "must be a table ([subjects.<name>] with mass, height, trials)")
+        spec = _section(spec, _SUBJECT_KEYS, header, where)
+        for key in ("mass", "height"):
+            if key not in spec:
+                raise where.error(header, None, f"subject {subject!r} has no {key}")
+            if not spec[key] > 0:
+                raise where.error(header, key, f"{key} must be positive, got {spec[key]}")
+        if not spec.get("trials"):
+            raise where.error(header, None, f"subject {subject!r} has no [subjects.{subject}.trials.<name>] tables")
+        for name, trial in spec["trials"].items():
+            theader = f"{header}.trials.{name}"
+            _check_name(name, theader, where)
+            if not isinstance(trial, dict):
+                raise where.error(theader, None, "must be a table with markers and forces")
+            trial = defaults | _section(trial, _TRIAL_KEYS, theader, where)
+            for key in ("markers", "forces"):
+                if key not in trial:
+                    raise where.error(theader, None, f"trial {subject}/{name} has no {key} file")
+            if trial.get("model", "whole-body") not in _MODELS:
+                raise where.error(theader, "model", f"model must be one of {_MODELS}, got {trial['model']!r}")
+            if trial.get("side", "r") not in ("r", "l"):
+                raise where.error(theader, "side", f"side must be 'r' or 'l', got {trial['side']!r}")
+            files = {k: _existing(root, spec.get(k), header, k, where) for k in ("static", "segments")}
+            files |= {k: _existing(root, trial[k], theader, k, where) for k in ("markers", "forces")}
+            marker_map = spec.get("marker_map")
+            if marker_map is not None and marker_map.endswith(".toml"):
+                marker_map = str(_existing(root, marker_map, header, "marker_map", where))
+            options = {k: trial[k] for k in ("model", "side", "cutoff", "up") if k in trial}
+            trials.append(TrialSpec(subject, name, mass=float(spec["mass"]), height=float(spec["height"]),
+                                    marker_map=marker_map, **files, **options))  # fmt: skip
+    return Manifest(path, tuple(trials))
+
+
+def _section(table: dict, allowed: dict, header: str, where: _Locator) -> dict:
+    for key, value in table.items():
+        if key not in allowed:
+            raise where.error(header, key, f"unknown key {key!r}; allowed: {', '.join(sorted(allowed))}")
+        kind = allowed[key]
+        if kind is float and not (isinstance(value, (int, float)) and not isinstance(value, bool)):
+            raise where.error(header, key, f"{key} must be a number, got {value!r}")
+        if kind in (str, Path) and not isinstance(value, str):
+            raise where.error(header, key, f"{key} must be a string, got {value!r}")
+        if kind is dict and not isinstance(value, dict):
+            raise where.error(header, key, f"{key} must be a table")
+        if kind == (str, float) and not (value == "residual" or (isinstance(value, (int, float)) and value > 0)):
+            raise where.error(header, key, f"{key} must be 'residual' or a positive frequency (Hz), got {value!r}")
+    return dict(table)
+
+
+def _check_name(name: str, header: str, where: _Locator) -> None:
+    if not _NAME.match(name):
+        raise where.error(header, None, f"the name {name!r} cannot be a folder name: use letters, digits, '_', "
+                                        "'-', '.'")  # fmt: skip
+
+
+def _existing(root: Path, value, header: str, key: str, where: _Locator) -> Path | None:
+    if value is None:
+        return None
+    p = (root / value).resolve()
+    if not p.is_file():
+        raise where.error(header, key, f"{key} file {value!r} does not exist (looked for {p})")
+    return p
+
+
+class _Locator:
+    """Line numbers of tables and keys in the manifest's text, for the error messages."""
+
+    def __init__(self, path: Path, text: str):
+        self.path, self.lines = path, text.splitlines()
+
+    def line(self, header: str, key: str | None) -> int | None:
+        start = None
+        for i, line in enumerate(self.lines):
+            stripped = line.strip()
+            if stripped.startswith("[") and stripped.strip("[]").replace(" ", "").replace('"', "") == header:
+                start = i
+                if key is None:
+                    return i + 1
+                continue
+            if start is not None and key is not None:
+                if stripped.startswith("["):
+                    break
+                if re.match(rf"^\s*\"?{re.escape(key)}\"?\s*=", line):
+                    return i + 1
+        if key is not None:  # a dotted key or an inline table: the first line that names it
+            return next((i + 1 for i, line in enumerate(self.lines) if re.search(rf"\b{re.escape(key)}\s*=", line)),
+                        None)  # fmt: skip
+        return start + 1 if start is not None else None
+
+    def error(self, header: str, key: str | None, message: str) -> ManifestError:
+        line = self.line(header, key)
+        at = f"{self.path}, line {line}" if line else str(self.path)
+        return ManifestError(f"{at} ([{header}]{'' if key is None else ' ' + key}): {message}")

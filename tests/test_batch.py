@@ -1,0 +1,168 @@
+"""Cohorts (`gaitjax batch`): the manifest's refusals name the line; a cohort of the bundled
+walking trial, a noisier copy and a broken trial gives, per trial, exactly the files of
+``gaitjax analyze``, reports the broken one and goes on; a rerun does only the missing work;
+a local Dask cluster of two worker processes gives the same numbers."""
+
+import csv
+import json
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gaitjax import batch
+from gaitjax.cli import main
+from gaitjax.io import read_trc, write_csv
+
+DATA = Path(batch.__file__).parent.parent / "examples" / "data" / "opensim_subject01"
+FILES = ("subject01_walk1.trc", "subject01_walk1_grf.mot", "subject01_walk1_grf.xml", "subject01_static.trc")
+
+MANIFEST = """\
+[defaults]
+cutoff = "residual"
+
+[subjects.S01]
+mass = 72.6
+height = 1.8
+static = "subject01_static.trc"
+marker_map = "opensim-gait2354"
+
+[subjects.S01.trials.walk1]
+markers = "subject01_walk1.trc"
+forces = "subject01_walk1_grf.mot"
+
+[subjects.S01.trials.noisy]
+markers = "noisy.csv"
+forces = "subject01_walk1_grf.mot"
+
+[subjects.S02]
+mass = 80.0
+height = 1.85
+
+[subjects.S02.trials.broken]
+markers = "broken.trc"
+forces = "subject01_walk1_grf.mot"
+"""
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    """The manifest's folder: the bundled files, a copy with 2 mm more noise (CSV), the manifest."""
+    root = tmp_path_factory.mktemp("study")
+    for name in FILES:
+        shutil.copy(DATA / name, root / name)
+    walk = read_trc(DATA / "subject01_walk1.trc")
+    noisy = walk.positions + 0.002 * np.random.default_rng(1).standard_normal(walk.positions.shape)
+    write_csv(root / "noisy.csv", replace(walk, positions=noisy).to_table())
+    (root / "broken.trc").write_text("PathFileType\t4\t(X/Y/Z)\tbroken.trc\nnot a TRC file\n")
+    (root / "study.toml").write_text(MANIFEST)
+    return root
+
+
+def _write(tmp_path, text: str) -> Path:
+    for name in FILES:
+        shutil.copy(DATA / name, tmp_path / name)
+    (tmp_path / "m.toml").write_text(text)
+    return tmp_path / "m.toml"
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (("mass = 72.6", "mass = 72.6\nweight = 70"), r"line 6 \(\[subjects.S01\] weight\): unknown key 'weight'"),
+        (("mass = 80.0\n", ""), r"line 18 \(\[subjects.S02\]\): subject 'S02' has no mass"),
+        (("height = 1.85", "height = -1.85"), r"line 20 \(\[subjects.S02\] height\): height must be positive"),
+        (('markers = "noisy.csv"', 'markers = "missing.trc"'), r"line 15 .*markers file 'missing.trc' does not exist"),
+        (("[subjects.S02.trials.broken]", "[subjects.S02.trials.'a b']"), r"'a b' cannot be a folder name"),
+        (('cutoff = "residual"', 'cutoff = "low"'), r"line 2 \(\[defaults\] cutoff\): cutoff must be 'residual'"),
+        (("[subjects.S02]", "[subjects.S01]"), r"not valid TOML: .*line 18"),  # a subject twice
+        (('cutoff = "residual"', 'cutoff = "residual"\nmodel = "upper-body"'), r"model must be one of"),
+    ],
+)
+def test_bad_manifests_are_refused_naming_the_line(tmp_path, change, message):
+    path = _write(tmp_path, MANIFEST.replace(*change))
+    for name in ("noisy.csv", "broken.trc"):
+        (tmp_path / name).write_text("")  # they exist (only the manifest is checked here)
+    with pytest.raises(batch.ManifestError, match=message):
+        batch.load_manifest(path)
+    assert main(["batch", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert not (tmp_path / "out").exists()  # refused before any work started
+
+
+def test_a_good_manifest_lists_every_trial_with_absolute_paths(study):
+    manifest = batch.load_manifest(study / "study.toml")
+    assert [t.name for t in manifest.trials] == ["S01/walk1", "S01/noisy", "S02/broken"]
+    assert manifest.subjects == ("S01", "S02")
+    first = manifest.trials[0]
+    assert first.markers == study / "subject01_walk1.trc" and first.static == study / "subject01_static.trc"
+    assert (first.mass, first.height, first.marker_map, first.cutoff) == (72.6, 1.8, "opensim-gait2354", "residual")
+    assert manifest.trials[2].marker_map is None and manifest.trials[2].static is None
+
+
+def _moments(folder: Path) -> np.ndarray:
+    with open(folder / "moments.csv", newline="") as fh:
+        return np.array(list(csv.reader(fh))[1:], dtype=float)
+
+
+@pytest.fixture(scope="module")
+def sequential(study, tmp_path_factory):
+    out = tmp_path_factory.mktemp("cohort")
+    return batch.run(study / "study.toml", out, progress=False)
+
+
+@pytest.mark.slow
+def test_each_trial_gets_the_files_of_analyze_and_the_broken_one_is_reported(sequential, study, tmp_path):
+    rows = {f"{r['subject']}/{r['trial']}": r for r in sequential.rows}
+    assert [rows[n]["status"] for n in ("S01/walk1", "S01/noisy", "S02/broken")] == ["ok", "ok", "failed"]
+    assert rows["S02/broken"]["error"].startswith("DataFileError") and "broken.trc" in rows["S02/broken"]["error"]
+    assert main(["analyze", "--markers", str(study / "subject01_walk1.trc"), "--forces",
+                 str(study / "subject01_walk1_grf.mot"), "--static", str(study / "subject01_static.trc"),
+                 "--marker-map", "opensim-gait2354", "--mass", "72.6", "--height", "1.8",
+                 "--out", str(tmp_path)]) == 0  # fmt: skip
+    trial = sequential.out / "S01" / "walk1"
+    written = sorted(p.name for p in trial.iterdir() if p.name != "status.json")
+    assert sorted(p.name for p in tmp_path.iterdir()) == written
+    np.testing.assert_array_equal(_moments(trial), _moments(tmp_path))
+    assert not (sequential.out / "S02" / "broken").exists()  # nothing half-written
+    assert np.abs(_moments(sequential.out / "S01" / "noisy") - _moments(trial)).max() > 0  # another trial
+    cohort = sequential.out / "cohort"
+    with open(cohort / "summary.csv", newline="") as fh:
+        table = list(csv.DictReader(fh))
+    assert [(r["subject"], r["trial"], r["status"]) for r in table] == [
+        ("S01", "walk1", "ok"), ("S01", "noisy", "ok"), ("S02", "broken", "failed")]
+    assert float(table[0]["max_phi_after"]) < 1e-9 and table[0]["strides_r"] == "1"
+    with open(cohort / "cycles.csv", newline="") as fh:
+        cycles = list(csv.reader(fh))
+    per_trial = sum(len((sequential.out / "S01" / t / "cycles.csv").read_text().splitlines()) - 1
+                    for t in ("walk1", "noisy"))
+    assert len(cycles) - 1 == per_trial and {r[1] for r in cycles[1:]} == {"walk1", "noisy"}
+    for png in ("cycles.png", "S01_cycles.png"):
+        assert (cohort / png).stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_a_rerun_does_only_the_missing_work(sequential, study):
+    shutil.rmtree(sequential.out / "S01" / "noisy")
+    before = json.loads((sequential.out / "S01" / "walk1" / "status.json").read_text())
+    again = batch.run(study / "study.toml", sequential.out, progress=False)
+    assert again.skipped == ("S01/walk1",)  # complete; the noisy one is redone, the broken one retried
+    assert json.loads((sequential.out / "S01" / "walk1" / "status.json").read_text()) == before
+    assert (sequential.out / "S01" / "noisy" / "moments.csv").is_file()
+    assert [r["status"] for r in again.rows] == ["ok", "ok", "failed"]
+
+
+@pytest.mark.slow
+def test_a_local_dask_cluster_of_two_workers_gives_the_same_numbers(sequential, study, tmp_path):
+    pytest.importorskip("distributed")
+    client = batch.local_client(2)
+    try:
+        cohort = batch.run(study / "study.toml", tmp_path, client=client, progress=False)
+    finally:
+        cluster = client.cluster
+        client.close()
+        cluster.close()
+    assert [r["status"] for r in cohort.rows] == ["ok", "ok", "failed"]
+    for trial in ("walk1", "noisy"):
+        np.testing.assert_array_equal(_moments(tmp_path / "S01" / trial), _moments(sequential.out / "S01" / trial))
