@@ -1,5 +1,6 @@
 """Cohorts (`gaitjax batch`): the manifest's refusals name the line; a cohort of the bundled
-walking trial, a noisier copy and a broken trial gives, per trial, exactly the files of
+walking trial, a noisier copy, a broken trial and a lower-body C3D trial (the sagittal leg)
+gives, per trial, exactly the files of
 ``gaitjax analyze``, reports the broken one and goes on; a rerun does only the missing work;
 a local Dask cluster of two worker processes gives the same numbers."""
 
@@ -16,8 +17,10 @@ from gaitjax import batch
 from gaitjax.cli import main
 from gaitjax.io import read_trc, write_csv
 
-DATA = Path(batch.__file__).parent.parent / "examples" / "data" / "opensim_subject01"
+EXAMPLES = Path(batch.__file__).parent.parent / "examples" / "data"
+DATA = EXAMPLES / "opensim_subject01"
 FILES = ("subject01_walk1.trc", "subject01_walk1_grf.mot", "subject01_walk1_grf.xml", "subject01_static.trc")
+C3D = EXAMPLES / "c3d" / "BMC_Gait.c3d"  # lower-body Plug-in-Gait markers and plates: the sagittal leg
 
 MANIFEST = """\
 [defaults]
@@ -44,6 +47,17 @@ height = 1.85
 [subjects.S02.trials.broken]
 markers = "broken.trc"
 forces = "subject01_walk1_grf.mot"
+
+[subjects.S03]
+mass = 70.0
+height = 1.75
+marker_map = "plug-in-gait-lower"
+
+[subjects.S03.trials.bmc]
+markers = "BMC_Gait.c3d"
+forces = "BMC_Gait.c3d"
+model = "sagittal"
+side = "r"
 """
 
 
@@ -53,6 +67,7 @@ def study(tmp_path_factory):
     root = tmp_path_factory.mktemp("study")
     for name in FILES:
         shutil.copy(DATA / name, root / name)
+    shutil.copy(C3D, root / C3D.name)
     walk = read_trc(DATA / "subject01_walk1.trc")
     noisy = walk.positions + 0.002 * np.random.default_rng(1).standard_normal(walk.positions.shape)
     write_csv(root / "noisy.csv", replace(walk, positions=noisy).to_table())
@@ -64,6 +79,7 @@ def study(tmp_path_factory):
 def _write(tmp_path, text: str) -> Path:
     for name in FILES:
         shutil.copy(DATA / name, tmp_path / name)
+    shutil.copy(C3D, tmp_path / C3D.name)
     (tmp_path / "m.toml").write_text(text)
     return tmp_path / "m.toml"
 
@@ -93,8 +109,9 @@ def test_bad_manifests_are_refused_naming_the_line(tmp_path, change, message):
 
 def test_a_good_manifest_lists_every_trial_with_absolute_paths(study):
     manifest = batch.load_manifest(study / "study.toml")
-    assert [t.name for t in manifest.trials] == ["S01/walk1", "S01/noisy", "S02/broken"]
-    assert manifest.subjects == ("S01", "S02")
+    assert [t.name for t in manifest.trials] == ["S01/walk1", "S01/noisy", "S02/broken", "S03/bmc"]
+    assert manifest.subjects == ("S01", "S02", "S03")
+    assert (manifest.trials[3].model, manifest.trials[3].side) == ("sagittal", "r")
     first = manifest.trials[0]
     assert first.markers == study / "subject01_walk1.trc" and first.static == study / "subject01_static.trc"
     assert (first.mass, first.height, first.marker_map, first.cutoff) == (72.6, 1.8, "opensim-gait2354", "residual")
@@ -115,7 +132,8 @@ def sequential(study, tmp_path_factory):
 @pytest.mark.slow
 def test_each_trial_gets_the_files_of_analyze_and_the_broken_one_is_reported(sequential, study, tmp_path):
     rows = {f"{r['subject']}/{r['trial']}": r for r in sequential.rows}
-    assert [rows[n]["status"] for n in ("S01/walk1", "S01/noisy", "S02/broken")] == ["ok", "ok", "failed"]
+    assert [rows[n]["status"] for n in ("S01/walk1", "S01/noisy", "S02/broken", "S03/bmc")] == ["ok", "ok", "failed",
+                                                                                              "ok"]  # fmt: skip
     assert rows["S02/broken"]["error"].startswith("DataFileError") and "broken.trc" in rows["S02/broken"]["error"]
     assert main(["analyze", "--markers", str(study / "subject01_walk1.trc"), "--forces",
                  str(study / "subject01_walk1_grf.mot"), "--static", str(study / "subject01_static.trc"),
@@ -131,14 +149,14 @@ def test_each_trial_gets_the_files_of_analyze_and_the_broken_one_is_reported(seq
     with open(cohort / "summary.csv", newline="") as fh:
         table = list(csv.DictReader(fh))
     assert [(r["subject"], r["trial"], r["status"]) for r in table] == [
-        ("S01", "walk1", "ok"), ("S01", "noisy", "ok"), ("S02", "broken", "failed")]
+        ("S01", "walk1", "ok"), ("S01", "noisy", "ok"), ("S02", "broken", "failed"), ("S03", "bmc", "ok")]
     assert float(table[0]["max_phi_after"]) < 1e-9 and table[0]["strides_r"] == "1"
     with open(cohort / "cycles.csv", newline="") as fh:
         cycles = list(csv.reader(fh))
-    per_trial = sum(len((sequential.out / "S01" / t / "cycles.csv").read_text().splitlines()) - 1
-                    for t in ("walk1", "noisy"))
-    assert len(cycles) - 1 == per_trial and {r[1] for r in cycles[1:]} == {"walk1", "noisy"}
-    for png in ("cycles.png", "S01_cycles.png"):
+    per_trial = sum(len((sequential.out / s / t / "cycles.csv").read_text().splitlines()) - 1
+                    for s, t in (("S01", "walk1"), ("S01", "noisy"), ("S03", "bmc")))
+    assert len(cycles) - 1 == per_trial and {r[1] for r in cycles[1:]} == {"walk1", "noisy", "bmc"}
+    for png in ("cycles.png", "S01_cycles.png", "S03_cycles.png"):
         assert (cohort / png).stat().st_size > 0
 
 
@@ -147,10 +165,10 @@ def test_a_rerun_does_only_the_missing_work(sequential, study):
     shutil.rmtree(sequential.out / "S01" / "noisy")
     before = json.loads((sequential.out / "S01" / "walk1" / "status.json").read_text())
     again = batch.run(study / "study.toml", sequential.out, progress=False)
-    assert again.skipped == ("S01/walk1",)  # complete; the noisy one is redone, the broken one retried
+    assert again.skipped == ("S01/walk1", "S03/bmc")  # complete; the noisy one is redone, the broken one retried
     assert json.loads((sequential.out / "S01" / "walk1" / "status.json").read_text()) == before
     assert (sequential.out / "S01" / "noisy" / "moments.csv").is_file()
-    assert [r["status"] for r in again.rows] == ["ok", "ok", "failed"]
+    assert [r["status"] for r in again.rows] == ["ok", "ok", "failed", "ok"]
 
 
 @pytest.mark.slow
@@ -163,6 +181,6 @@ def test_a_local_dask_cluster_of_two_workers_gives_the_same_numbers(sequential, 
         cluster = client.cluster
         client.close()
         cluster.close()
-    assert [r["status"] for r in cohort.rows] == ["ok", "ok", "failed"]
-    for trial in ("walk1", "noisy"):
-        np.testing.assert_array_equal(_moments(tmp_path / "S01" / trial), _moments(sequential.out / "S01" / trial))
+    assert [r["status"] for r in cohort.rows] == ["ok", "ok", "failed", "ok"]
+    for trial in ("S01/walk1", "S01/noisy", "S03/bmc"):
+        np.testing.assert_array_equal(_moments(tmp_path / trial), _moments(sequential.out / trial))
