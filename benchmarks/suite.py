@@ -23,6 +23,7 @@ The timing stages run with ``GAITJAX_CACHE=off``, so that their first calls comp
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import json
 import os
@@ -287,8 +288,60 @@ def stage_startup(repeats: int = 5) -> dict:
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}  # fmt: skip
 
 
+def stage_cohort(trials: int = 24) -> dict:
+    """A cohort of `trials` copies of the bundled walking trial (151 frames; each with its own
+    2 mm of extra marker noise), every table and plot written: one `gaitjax analyze` process per
+    trial, against `gaitjax batch` in one process and on local Dask clusters of 1 and 2 workers.
+    The program cache is warm for all of them (the cohort of a lab that has run gaitjax before);
+    a batch's wall time includes starting its workers."""
+    import time
+
+    from gaitjax.io import read_trc, write_csv
+
+    data = resources.files(SUBJECT[0]).joinpath(*SUBJECT[1:])
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        env = dict(os.environ, GAITJAX_CACHE_DIR=str(root / "cache"), OPENBLAS_NUM_THREADS="1")
+        env.pop("GAITJAX_CACHE", None)
+        for name in ("subject01_walk1_grf.mot", "subject01_walk1_grf.xml", "subject01_static.trc"):
+            shutil.copy(data / name, root / name)
+        walk = read_trc(data / "subject01_walk1.trc")
+        lines = [f"[subjects.S01]\nmass = {OPENSIM_MASS}\nheight = {ASSUMED_HEIGHT}\n"
+                 'static = "subject01_static.trc"\nmarker_map = "opensim-gait2354"\n']  # fmt: skip
+        rng = np.random.default_rng(0)
+        for k in range(trials):
+            noisy = walk.positions + 0.002 * rng.standard_normal(walk.positions.shape)
+            write_csv(root / f"walk{k:02d}.csv", dataclasses.replace(walk, positions=noisy).to_table())
+            lines.append(f'[subjects.S01.trials.walk{k:02d}]\nmarkers = "walk{k:02d}.csv"\n'
+                         'forces = "subject01_walk1_grf.mot"\n')  # fmt: skip
+        (root / "cohort.toml").write_text("\n".join(lines))
+
+        def process(*args) -> float:
+            start = time.perf_counter()
+            proc = subprocess.run([sys.executable, "-m", "gaitjax.cli", *args], env=env, capture_output=True,
+                                  text=True, timeout=1800)  # fmt: skip
+            if proc.returncode:
+                raise RuntimeError((proc.stderr.strip().splitlines() or ["(no output)"])[-1])
+            return time.perf_counter() - start
+
+        analyze = ["--static", str(root / "subject01_static.trc"), "--marker-map", "opensim-gait2354",
+                   "--mass", str(OPENSIM_MASS), "--height", str(ASSUMED_HEIGHT)]  # fmt: skip
+        one = lambda k: process("analyze", "--markers", str(root / f"walk{k:02d}.csv"), "--forces",  # noqa: E731
+                                str(root / "subject01_walk1_grf.mot"), *analyze, "--out", str(root / f"a{k}"))
+        one(0)  # fills the program cache
+        sequential = [one(k) for k in range(trials)]
+        runs = {"sequential_processes_s": sum(sequential)}
+        for label, extra in (("batch_s", []), ("batch_1_worker_s", ["--workers", "1"]),
+                             ("batch_2_workers_s", ["--workers", "2"])):  # fmt: skip
+            runs[label] = process("batch", str(root / "cohort.toml"), "--out", str(root / label), "--no-progress",
+                                  *extra)  # fmt: skip
+        rows = (root / "batch_s" / "cohort" / "summary.csv").read_text().splitlines()[1:]
+    return {"trials": trials, "ok": sum(",ok," in r for r in rows), "per_process_s": Stats.of(sequential).asdict(),
+            **runs, "trials_per_minute": {k.removesuffix("_s"): 60 * trials / v for k, v in runs.items()}}  # fmt: skip
+
+
 STAGES = {"gaitjax": stage_gaitjax, "opensim": stage_opensim, "bundled-trial": stage_bundled_trial,
-          "startup": stage_startup}
+          "startup": stage_startup, "cohort": stage_cohort}
 
 
 # ------------------------------------------------------------------------------ orchestration
@@ -387,6 +440,9 @@ def run(quick: bool, frames: list[int], numpy_frames: int, repeats: int, osim: s
     say("gaitjax analyze --example walking: first run, later runs, repeats in one process ...")
     results["startup"] = run_child("startup", timeout=1800)
     say("  " + _startup_line(results["startup"]))
+    say("a cohort of 24 walking trials: analyze processes, batch, batch on 1 and 2 Dask workers ...")
+    results["cohort"] = run_child("cohort", timeout=3600)
+    say(f"  {results['cohort']['status']}")
     say("bundled trial through the whole-body pipeline ...")
     results["bundled_trial"] = run_child("bundled-trial")
     say(f"  {results['bundled_trial']['status']}")
@@ -530,6 +586,22 @@ def markdown(res: dict) -> str:
                          f"{s['split_s']['lower']:.2f} | {s['split_s']['xla_compile']:.2f} | "
                          f"{s['run']['median']:.3f} | {s['program']['hlo_chars']:,} | "
                          f"{s['program']['flops_per_frame'] / 1e3:.0f} |")  # fmt: skip
+    co = res.get("cohort", {"status": "not run"})
+    lines += ["", "## A cohort", ""]
+    if co.get("status") == "ok":
+        per = co["trials_per_minute"]
+        lines += [
+            f"{co['trials']} copies of the walking trial (151 frames, each with its own noise; {co['ok']} analysed "
+            "by batch), every table and plot written, program cache warm:", "",
+            "| how | wall s | trials per minute |", "|---|---:|---:|",
+            f"| one `gaitjax analyze` process per trial (median {co['per_process_s']['median']:.2f} s each) | "
+            f"{co['sequential_processes_s']:.1f} | {per['sequential_processes']:.0f} |",
+            f"| `gaitjax batch`, one process | {co['batch_s']:.1f} | {per['batch']:.0f} |",
+            f"| `gaitjax batch --workers 1` | {co['batch_1_worker_s']:.1f} | {per['batch_1_worker']:.0f} |",
+            f"| `gaitjax batch --workers 2` | {co['batch_2_workers_s']:.1f} | {per['batch_2_workers']:.0f} |",
+        ]  # fmt: skip
+    else:
+        lines.append(f"{co['status']}.")
     o = res["opensim"]
     lines += ["", "## OpenSim", ""]
     if o.get("status") == "ok":

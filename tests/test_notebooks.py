@@ -29,9 +29,8 @@ TIMEOUT_S = 900  # per cell; the walking trial's one pipeline call compiles for 
 
 
 def test_there_are_notebooks():
-    assert {"01_walking_trial.ipynb", "02_consistency_experiment.ipynb", "03_parameter_fitting.ipynb"} <= {
-        p.name for p in NOTEBOOKS
-    }
+    assert {"01_walking_trial.ipynb", "02_consistency_experiment.ipynb", "03_parameter_fitting.ipynb",
+            "04_cohort.ipynb"} <= {p.name for p in NOTEBOOKS}
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
