@@ -1,8 +1,8 @@
 """Cohorts (`gaitjax batch`): the manifest's refusals name the line; a cohort of the bundled
 walking trial, a noisier copy, a broken trial and a lower-body C3D trial (the sagittal leg)
-gives, per trial, exactly the files of
-``gaitjax analyze``, reports the broken one and goes on; a rerun does only the missing work;
-a local Dask cluster of two worker processes gives the same numbers."""
+gives, per trial, exactly the files of ``gaitjax analyze``, reports the broken one and goes on;
+a rerun does only the missing work; a local Dask cluster of two worker processes gives the
+same numbers."""
 
 import csv
 import json
