@@ -164,7 +164,8 @@ def plot_cycles(cycles: GaitCycles, png: str, *, title: str | None = None) -> No
     (stance before, swing after)."""
     fig, axes = _figure(2, 3, figsize=(13, 6.4), sharex=True)
     if title:
-        fig.suptitle(title, fontsize=10)
+        fig.subplots_adjust(top=1 - 0.6 / 6.4)
+        fig.suptitle(title, fontsize=10, y=1 - 0.12 / 6.4, va="top")
     colours = {"r": "tab:red", "l": "tab:blue"}
     per_kg = "_per_kg" if any(v.endswith("_per_kg") for v in cycles.variables()) else ""
     for col, joint in enumerate(("hip", "knee", "ankle")):

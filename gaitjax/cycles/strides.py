@@ -6,8 +6,9 @@ not-a-knot cubic spline through the trial's samples, evaluated at ``t = t_HS + p
 (t_HS′ − t_HS)`` for ``p = 0, 1, …, 100`` % (`PERCENT`). `gait_cycles` does it for a
 pipeline result: the hip and knee extensor and ankle plantarflexor moments of each side (the
 net internal moments, positive in extension whatever the model's own sign convention; N·m and
-N·m/kg of body mass), and the hip and knee flexion and ankle dorsiflexion angles (degrees; the
-hip angle only where the model has a pelvis, i.e. not for the one-leg sagittal model).
+N·m/kg of body mass), and, where the model reports anatomical angles (the whole-body model, zero
+in its standing reference pose), the hip and knee flexion and ankle dorsiflexion angles (degrees). The
+one-leg sagittal model has no pelvis and no anatomical zero, so its cycles hold the moments only.
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..kinematics import driver_histories
 from ..signal.spline import evaluate, not_a_knot
 from .events import Event, gait_events
 
@@ -126,11 +126,7 @@ def gait_cycles(result, variant: str = "consistent", **event_options) -> GaitCyc
     found = strides(events)
     mass = result.subject.get("mass_kg")
     names = [d.name for d in result.model.topology.drivers]
-    if result.angles is not None:  # the whole-body model's anatomical angles
-        angles = np.asarray(result.angles)
-    else:
-        angles = driver_histories(result.model, np.asarray(result.kinematics.q))
-    drivers = {d.name: d for d in result.model.topology.drivers}
+    angles = None if result.angles is None else np.asarray(result.angles)  # the whole-body model's
     curves, units = {}, {}
     for side in result.sides:
         mine = [s for s in found if s.side == side]
@@ -140,9 +136,9 @@ def gait_cycles(result, variant: str = "consistent", **event_options) -> GaitCyc
             series[MOMENTS[joint]] = (extension_sign * moments[joint], "N·m")
             if mass:
                 series[MOMENTS[joint] + "_per_kg"] = (extension_sign * moments[joint] / mass, "N·m/kg")
-            driver = drivers.get(f"{joint}_{side}_{ANGLES[joint]}")
-            if driver is not None and (result.angles is not None or driver.kind == "angle"):
-                series[f"{joint}_{ANGLES[joint]}_angle"] = (np.degrees(angles[:, names.index(driver.name)]), "deg")
+            driver = f"{joint}_{side}_{ANGLES[joint]}"
+            if angles is not None and driver in names:
+                series[f"{joint}_{ANGLES[joint]}_angle"] = (np.degrees(angles[:, names.index(driver)]), "deg")
         for variable, (y, unit) in series.items():
             units[variable] = unit
             if mine:
