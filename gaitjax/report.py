@@ -196,6 +196,7 @@ def plot_cycles(cycles: GaitCycles, png: str, *, title: str | None = None) -> No
 def _plot_fit(fit, png: str) -> None:
     fig, ax = _figure(figsize=(6, 3.6))
     ax.semilogy(np.asarray(fit.report.history))
+    _decades(ax)
     ax.set_xlabel("step")
     ax.set_ylabel("objective")
     ax.set_title(f"fit of {', '.join(fit.free)}: {fit.report.status}", fontsize=9)
@@ -229,6 +230,15 @@ def _figure(rows: int = 1, cols: int = 1, *, figsize, **kwargs):
     fig.subplots_adjust(left=0.75 / w, right=1 - 0.2 / w, bottom=0.55 / h, top=1 - 0.35 / h,
                         wspace=0.3, hspace=0.35)  # fmt: skip
     return fig, axes
+
+
+def _decades(ax) -> None:
+    """A log y axis labelled at a few decades only, without minor ticks (the default labels
+    every decade of a range that spans twenty, and draws the minor ticks between them)."""
+    from matplotlib.ticker import LogLocator, NullLocator
+
+    ax.yaxis.set_major_locator(LogLocator(numticks=6))
+    ax.yaxis.set_minor_locator(NullLocator())
 
 
 def _save(fig, png: str) -> None:
@@ -275,6 +285,7 @@ def _plot_constraints(result: Result, png: str) -> None:
     tiny = 1e-18  # an exactly satisfied Φ is drawn at the floor of the log axis
     ax.semilogy(result.t, np.maximum(np.asarray(k.phi_initial), tiny), label="measured (before projection)")
     ax.semilogy(result.t, np.maximum(np.asarray(k.phi_max), tiny), label="consistent (after projection)")
+    _decades(ax)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("max |Φ|")
     ax.legend()
