@@ -6,6 +6,7 @@ import argparse
 import os
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -143,50 +144,6 @@ def _print_warnings(result) -> None:
         print(f"warning: {w}")
 
 
-def _read_markers(path: str, up: str | None):
-    from gaitjax.io import read_c3d, read_csv_markers, read_trc
-
-    ext = path.lower().rsplit(".", 1)[-1]
-    signed = None if up is None else "+" + up
-    if ext == "c3d":
-        return read_c3d(path, up=signed).markers
-    if ext == "trc":
-        return read_trc(path, up=signed or "+y")
-    if ext == "csv":
-        return read_csv_markers(path, up=signed or "+y")
-    raise ValueError(f"{path}: unknown marker file type .{ext}; give a .c3d, .trc or .csv file")
-
-
-def _read_forces(path: str, up: str | None):
-    from gaitjax.io import read_c3d, read_csv_reactions, read_grf_mot
-
-    ext = path.lower().rsplit(".", 1)[-1]
-    if ext == "c3d":
-        return [p.reactions for p in read_c3d(path, up=None if up is None else "+" + up).plates]
-    if ext == "mot":
-        return list(read_grf_mot(path).values())
-    if ext == "csv":
-        return read_csv_reactions(path, up="+" + (up or "y"))
-    raise ValueError(f"{path}: unknown force file type .{ext}; give a .c3d, .mot or .csv file")
-
-
-def _guess_map(trial):
-    from gaitjax.landmarks import BUILTIN_MAPS, builtin_map
-
-    for name in BUILTIN_MAPS:
-        m = builtin_map(name)
-        try:
-            for n in m.markers():
-                trial.index(m.resolve(n, trial.names))
-        except KeyError:  # a MarkerError: absent or repeated
-            continue
-        return m
-    raise ValueError(
-        f"{trial.source}: unknown marker set (none of the bundled maps {', '.join(BUILTIN_MAPS)} finds all its "
-        "markers there); write a marker map for it and pass --marker-map MAP.toml"
-    )
-
-
 def _cutoff(value: str) -> str | float:
     """`--cutoff`: ``residual`` or a positive frequency (Hz)."""
     if value == "residual":
@@ -204,14 +161,16 @@ def _analyze(args: argparse.Namespace) -> int:
     """A lab trial through the whole-body pipeline (`gaitjax.pipeline.analyze_trial`) — the
     bundled walking trial, or `--markers`/`--forces` files — with every table, the summary and
     the plots written into `--out`; or the ISB running example (`--example isb-running`)."""
-    from gaitjax.landmarks import load_marker_map
+    from gaitjax.io import read_forces, read_markers
+    from gaitjax.landmarks import guess_marker_map, load_marker_map
     from gaitjax.pipeline import analyze_trial
-    from gaitjax.report import write_outputs
+    from gaitjax.report import preload_plotting, write_outputs
 
     example = args.example or (None if args.markers else "walking")
     if example == "isb-running":
         return _analyze_isb(args)
     start = time.perf_counter()
+    preload_plotting()
     try:
         if example == "walking":
             from gaitjax.examples import walking_example
@@ -225,10 +184,10 @@ def _analyze(args: argparse.Namespace) -> int:
         else:
             if not args.forces or args.mass is None or args.height is None:
                 raise ValueError("--markers needs --forces, --mass and --height too")
-            markers = _read_markers(args.markers, args.up)
-            plates = _read_forces(args.forces, args.up or markers.up.lstrip("+-"))
-            static = _read_markers(args.static, args.up) if args.static else None
-            marker_map = load_marker_map(args.marker_map) if args.marker_map else _guess_map(markers)
+            markers = read_markers(args.markers, args.up)
+            plates = read_forces(args.forces, args.up or markers.up.lstrip("+-"))
+            static = read_markers(args.static, args.up) if args.static else None
+            marker_map = load_marker_map(args.marker_map) if args.marker_map else guess_marker_map(markers)
             mass, height = args.mass, args.height
         result = analyze_trial(markers, plates, marker_map=marker_map, static=static, mass=mass, height=height,
                                model=args.model, side=args.side, segments=args.segments,
@@ -263,6 +222,46 @@ def _analyze(args: argparse.Namespace) -> int:
     _print_warnings(result)
     print(f"wrote {len(paths)} files to {args.out} in {time.perf_counter() - start:.1f} s")
     return 0
+
+
+def _batch(args: argparse.Namespace) -> int:
+    """`gaitjax batch`: the manifest's trials here, on a local Dask cluster (`--workers`) or on
+    a running scheduler (`--scheduler`); one line per failed trial, then the totals."""
+    from gaitjax import batch
+
+    start = time.perf_counter()
+    try:
+        manifest = batch.load_manifest(args.manifest)
+    except batch.ManifestError as e:
+        print(f"gaitjax batch: {e}", file=sys.stderr)
+        return 2
+    client = None
+    try:
+        if args.workers:
+            if args.workers < 1:
+                raise ValueError(f"--workers must be at least 1, got {args.workers}")
+            client = batch.local_client(args.workers)
+        elif args.scheduler:
+            from distributed import Client
+
+            client = Client(args.scheduler)
+        cohort = batch.run(manifest, args.out, client=client, progress=not args.no_progress)
+    except (ImportError, ValueError, OSError) as e:
+        print(f"gaitjax batch: {e}", file=sys.stderr)
+        return 2
+    finally:
+        if client is not None:
+            cluster = client.cluster if args.workers else None
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    for row in cohort.failed:
+        print(f"failed: {row['subject']}/{row['trial']}: {row['error']}")
+    ok = len(cohort.rows) - len(cohort.failed)
+    print(f"{ok} of {len(cohort.rows)} trials analysed ({len(cohort.skipped)} already complete), "
+          f"{len(cohort.failed)} failed; cohort tables and plots in {Path(args.out) / 'cohort'}; "
+          f"{time.perf_counter() - start:.1f} s")
+    return 1 if cohort.failed else 0
 
 
 def _fit(args: argparse.Namespace) -> int:
@@ -304,11 +303,13 @@ def _analyze_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from gaitjax.programs import cache_dir
+    from gaitjax.programs import CACHE_MAX_MB, cache_dir
 
     where = cache_dir()
     epilog = (f"Compiled programs are kept in {where or '(nowhere: GAITJAX_CACHE=off)'} and reused by later runs; "
-              "GAITJAX_CACHE_DIR or --program-cache moves it, GAITJAX_CACHE=off turns it off.")  # fmt: skip
+              "GAITJAX_CACHE_DIR or --program-cache moves it, GAITJAX_CACHE=off turns it off, "
+              f"GAITJAX_CACHE_MAX_MB bounds it (default {CACHE_MAX_MB} MB; least recently used entries go "
+              "first).")  # fmt: skip
     parser = argparse.ArgumentParser(prog="gaitjax", description=__doc__, epilog=epilog)
     commands = parser.add_subparsers(dest="command", required=True)
     demo = commands.add_parser("demo", help="project a noisy bundled trial onto its constraints")
@@ -332,6 +333,16 @@ def main(argv: list[str] | None = None) -> int:
                               epilog=epilog)  # fmt: skip
     _analyze_arguments(fit)
     fit.set_defaults(run=_fit)
+    batch = commands.add_parser("batch", help="a cohort: every trial of a manifest, tables and plots per trial and "
+                                "for the cohort", epilog=epilog)  # fmt: skip
+    batch.add_argument("manifest", help="TOML manifest of subjects and trials (see gaitjax.batch.manifest)")
+    batch.add_argument("--out", required=True, help="folder: <subject>/<trial>/ per trial, cohort/ for the cohort")
+    where_to = batch.add_mutually_exclusive_group()
+    where_to.add_argument("--workers", type=int, help="run on a local Dask cluster of this many processes")
+    where_to.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask scheduler (tcp://host:8786)")
+    batch.add_argument("--no-progress", action="store_true", help="no progress bar")
+    batch.add_argument("--program-cache", metavar="DIR|off", help="as for analyze")
+    batch.set_defaults(run=_batch)
     args = parser.parse_args(argv)
     cache = getattr(args, "program_cache", None)
     if cache is not None:

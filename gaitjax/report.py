@@ -16,7 +16,12 @@ paths = write_outputs(result, "out/")
   model's anatomical angles in degrees).
 - `moments.sto`, `kinematics.sto`: the same two tables as OpenSim storage files (`inDegrees`
   set as the angles are), for OpenSim's plotter and tools.
-- `summary.json`: subject, cut-offs, constraint violation, convergence, checks, timings.
+- `summary.json`: subject, cut-offs, constraint violation, convergence, checks, timings, and
+  the gait cycle (events and strides per side, stance %).
+- `events.csv`: heel strikes and toe offs (`side, event, time [s], frame, source`: ``plate``
+  or ``kinematic``; `gaitjax.cycles`); `cycles.csv`: hip, knee and ankle moments (N·m, N·m/kg)
+  and angles (deg) over each stride, long format (`subject, trial, side, stride, percent,
+  variable, value`); `cycles.png`: their mean ± SD per side, toe off marked.
 - with a fit (`gaitjax analyze --fit`): `fit.json`, `fit.png`.
 - `moments.png` (per side: hip, knee, ankle and support moments of the four variants, the
   paper's Figs 10–13), `residuals.png` (base residuals), `constraints.png` (max|Φ|).
@@ -26,16 +31,20 @@ matplotlib is imported only here, and only its object-oriented `Figure` (never p
 
 from __future__ import annotations
 
+import csv
 import os
+import threading
+from pathlib import Path
 
 import numpy as np
 
+from .cycles import ANGLES, MOMENTS, PERCENT, GaitCycles, gait_cycles
 from .io import write_csv, write_json_summary, write_sto
 from .io.trial import Table
 from .kinematics import driver_histories
 from .pipeline import VARIANTS, Result
 
-__all__ = ["write_outputs"]
+__all__ = ["plot_cycles", "preload_plotting", "write_outputs"]
 
 _LABELS = {"consistent": "consistent", "drivers": "consistent, drivers' splines", "nonconsistent": "non-consistent",
            "mixed": "consistent positions"}  # fmt: skip
@@ -74,10 +83,12 @@ def _kinematics_table(result: Result) -> Table:
     return _table(cols)
 
 
-def write_outputs(result: Result, out, *, truth: dict[str, np.ndarray] | None = None, fit=None) -> list[str]:
+def write_outputs(result: Result, out, *, truth: dict[str, np.ndarray] | None = None, fit=None,
+                  subject: str = "subject", trial: str | None = None) -> list[str]:
     """Write every table, `summary.json` and the plots of `result` into directory `out`.
 
     `truth`: optional ``hip``/``knee``/``ankle`` `(T,)` moments of the first side, drawn too.
+    `subject`, `trial`: the names in `cycles.csv` (default trial: the marker file's name).
     `fit`: a `gaitjax.pipeline.SubjectFit` (then `result` is the fitted one): adds `fit.json`
     (parameters before and after, objective history, each term's share, base residuals before
     and after) and `fit.png` (the objective's history).
@@ -116,7 +127,13 @@ def write_outputs(result: Result, out, *, truth: dict[str, np.ndarray] | None = 
     write_csv(path("kinematics.csv"), kinematics)
     write_sto(path("kinematics.sto"), kinematics, name="gaitjax consistent kinematics",
               in_degrees=result.angles is not None)  # fmt: skip
-    write_json_summary(path("summary.json"), result.summary())
+    cycles = gait_cycles(result)
+    write_json_summary(path("summary.json"), result.summary() | {"gait_cycle": cycles.summary()})
+    _write_events(path("events.csv"), cycles)
+    trial = trial or Path(str(result.subject.get("markers") or "trial")).stem
+    _write_rows(path("cycles.csv"), ("subject", "trial", "side", "stride", "percent", "variable", "value"),
+                cycles.rows(subject, trial))
+    plot_cycles(cycles, path("cycles.png"))
     _plot_moments(result, path("moments.png"), truth)
     _plot_residuals(result, path("residuals.png"))
     _plot_constraints(result, path("constraints.png"))
@@ -126,26 +143,102 @@ def write_outputs(result: Result, out, *, truth: dict[str, np.ndarray] | None = 
     return paths
 
 
+def _write_rows(path: str, header, rows) -> None:
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(header)
+        writer.writerows([*row[:-1], f"{row[-1]:.12g}"] for row in rows)
+
+
+def _write_events(path: str, cycles: GaitCycles) -> None:
+    rows = ([e.side, e.kind, f"{e.time:.6f}", e.frame, e.source] for e in cycles.events)
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(("side", "event", "time [s]", "frame", "source"))
+        writer.writerows(rows)
+
+
+def plot_cycles(cycles: GaitCycles, png: str, *, title: str | None = None) -> None:
+    """`cycles.png`: hip, knee and ankle moments (N·m/kg when the mass is known) and angles over
+    the gait cycle, mean ± SD per side over the strides, the mean toe off as a dashed line
+    (stance before, swing after)."""
+    fig, axes = _figure(2, 3, figsize=(13, 6.4), sharex=True)
+    if title:
+        fig.subplots_adjust(top=1 - 0.6 / 6.4)
+        fig.suptitle(title, fontsize=10, y=1 - 0.12 / 6.4, va="top")
+    colours = {"r": "tab:red", "l": "tab:blue"}
+    per_kg = "_per_kg" if any(v.endswith("_per_kg") for v in cycles.variables()) else ""
+    for col, joint in enumerate(("hip", "knee", "ankle")):
+        for row, variable in enumerate((MOMENTS[joint] + per_kg, f"{joint}_{ANGLES[joint]}_angle")):
+            ax = axes[row, col]
+            ax.set_title(variable.replace("_", " "), fontsize=9)
+            for side in ("r", "l"):
+                if (side, variable) not in cycles.curves:
+                    continue
+                mean, sd = cycles.mean_sd(side, variable)
+                n = len(cycles.curves[(side, variable)])
+                ax.fill_between(PERCENT, mean - sd, mean + sd, color=colours[side], alpha=0.2, lw=0)
+                ax.plot(PERCENT, mean, color=colours[side], label=f"{side} ({n} stride{'s' * (n > 1)})")
+                stance = np.nanmean([s.stance_percent for s in cycles.strides if s.side == side])
+                if np.isfinite(stance):
+                    ax.axvline(stance, color=colours[side], ls="--", lw=0.8)
+                ax.set_ylabel(cycles.units[variable])
+    for ax in axes[-1]:
+        ax.set_xlabel("gait cycle (%): stance | swing at the dashed toe off")
+        ax.set_xlim(0, 100)
+    if cycles.curves:
+        axes[0, 0].legend(fontsize=8)
+    else:
+        fig.text(0.5, 0.5, "no complete stride (heel strike to heel strike) in this trial", ha="center")
+    _save(fig, png)
+
+
 def _plot_fit(fit, png: str) -> None:
     fig, ax = _figure(figsize=(6, 3.6))
     ax.semilogy(np.asarray(fit.report.history))
+    _decades(ax)
     ax.set_xlabel("step")
     ax.set_ylabel("objective")
     ax.set_title(f"fit of {', '.join(fit.free)}: {fit.report.status}", fontsize=9)
     _save(fig, png)
 
 
+def preload_plotting() -> threading.Thread:
+    """Import matplotlib's figure and Agg modules in a background thread, so that the import
+    (a third of a second) overlaps the analysis, whose compiled programs run outside the GIL,
+    instead of delaying the plots. Importing them again later waits for this import."""
+    def load():
+        import matplotlib.backends.backend_agg  # noqa: F401
+        import matplotlib.figure  # noqa: F401
+
+    thread = threading.Thread(target=load, name="gaitjax-matplotlib", daemon=True)
+    thread.start()
+    return thread
+
+
 def _figure(rows: int = 1, cols: int = 1, *, figsize, **kwargs):
     """A `matplotlib.figure.Figure` and its axes, outside pyplot (no GUI backend, no global
-    state), with fixed margins instead of a tight layout (which costs a draw per figure)."""
+    state), with fixed margins instead of a tight layout (which costs a draw per figure) and
+    at most five ticks per axis."""
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=figsize)
     axes = fig.subplots(rows, cols, **kwargs)
+    for ax in np.ravel(axes):
+        ax.locator_params(nbins=4)  # a few ticks a panel: readable, and most of a figure's drawing
     w, h = figsize
     fig.subplots_adjust(left=0.75 / w, right=1 - 0.2 / w, bottom=0.55 / h, top=1 - 0.35 / h,
                         wspace=0.3, hspace=0.35)  # fmt: skip
     return fig, axes
+
+
+def _decades(ax) -> None:
+    """A log y axis labelled at a few decades only, without minor ticks (the default labels
+    every decade of a range that spans twenty, and draws the minor ticks between them)."""
+    from matplotlib.ticker import LogLocator, NullLocator
+
+    ax.yaxis.set_major_locator(LogLocator(numticks=6))
+    ax.yaxis.set_minor_locator(NullLocator())
 
 
 def _save(fig, png: str) -> None:
@@ -192,6 +285,7 @@ def _plot_constraints(result: Result, png: str) -> None:
     tiny = 1e-18  # an exactly satisfied Φ is drawn at the floor of the log axis
     ax.semilogy(result.t, np.maximum(np.asarray(k.phi_initial), tiny), label="measured (before projection)")
     ax.semilogy(result.t, np.maximum(np.asarray(k.phi_max), tiny), label="consistent (after projection)")
+    _decades(ax)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("max |Φ|")
     ax.legend()
