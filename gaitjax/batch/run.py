@@ -7,7 +7,9 @@ them: into a temporary folder first, renamed when whole, so a folder that exists
 and a rerun skips it. A trial that fails is recorded with its error (in ``OUT/cohort/
 summary.csv``) and the others go on. On Dask every worker is a process that loads or compiles
 each program once and reuses it for all the trials it gets (the on-disk program cache is
-shared); a trial whose worker dies is retried once on another.
+shared); a trial whose worker dies is retried once on another (`local_client` sets the
+scheduler's ``distributed.scheduler.allowed-failures`` to 1; set it so on a scheduler of your
+own), and a trial lost twice is recorded as failed.
 """
 
 from __future__ import annotations
@@ -65,7 +67,7 @@ def run(manifest, out, *, client=None, progress: bool = True) -> Cohort:
         from distributed import as_completed
 
         futures = {client.submit(analyze_spec, spec, str(out), key=f"gaitjax-{spec.name}-{time.time_ns()}",
-                                 pure=False, retries=1): spec for spec in todo}  # fmt: skip
+                                 pure=False): spec for spec in todo}  # fmt: skip
         for future in as_completed(futures):
             spec = futures[future]
             try:
