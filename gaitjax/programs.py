@@ -42,7 +42,6 @@ import platform
 import threading
 import warnings
 from concurrent.futures import Future, ThreadPoolExecutor
-from functools import lru_cache
 from pathlib import Path
 from typing import Callable
 
@@ -302,16 +301,29 @@ def _tree_of(n: int, args: bool):
     return jax.tree_util.tree_structure((leaves, {}) if args else leaves)
 
 
-@lru_cache(maxsize=1)
+_custom_calls = threading.Lock()
+_custom_calls_ready = False
+
+
 def _register_custom_calls() -> None:
-    """Lower one LAPACK-backed operation: JAX registers its CPU LAPACK kernels when it first
-    lowers one, and a loaded executable calling them before that crashes the process."""
-    jax.jit(jax.numpy.linalg.solve).lower(np.eye(2), np.ones(2))
+    """Initialize JAX's CPU LAPACK kernels (they take their routines from SciPy on first use),
+    as lowering a LAPACK-backed operation does first: a loaded executable that calls them
+    before that crashes the process. Once per process, whichever thread comes first."""
+    global _custom_calls_ready
+    with _custom_calls:
+        if _custom_calls_ready:
+            return
+        try:
+            from jax._src.lax.linalg import initialize_lapack  # what every LAPACK lowering calls
+        except ImportError:  # another JAX: lower one such operation instead
+            jax.jit(jax.numpy.linalg.solve).lower(np.eye(2), np.ones(2))
+        else:
+            initialize_lapack()
+        _custom_calls_ready = True
 
 
 def _load(path: Path, n_in: int):
     """The executable stored at `path`, or ``None`` (with a warning) if it cannot be used."""
-    _register_custom_calls()
     try:
         blob = path.read_bytes()
         if not blob.startswith(_FORMAT):
@@ -320,6 +332,8 @@ def _load(path: Path, n_in: int):
         meta = json.loads(meta_line)
         if hashlib.sha256(payload).hexdigest() != meta["sha256"] or meta["n_in"] != n_in:
             raise ValueError("checksum or signature mismatch")
+        if meta.get("lapack", True):  # (initializing the kernels imports SciPy's LAPACK: only when needed)
+            _register_custom_calls()
         return serialize_executable.deserialize_and_load(payload, _tree_of(n_in, True), _tree_of(meta["n_out"], False))
     except Exception as e:  # noqa: BLE001  (any failure to load means: rebuild)
         _warn_once(f"gaitjax: ignoring the unreadable program cache entry {path} ({type(e).__name__}: {e}); "
@@ -327,11 +341,20 @@ def _load(path: Path, n_in: int):
         return None
 
 
+def _calls_lapack(compiled) -> bool:
+    """Whether an executable calls JAX's CPU LAPACK kernels (then `_register_custom_calls`
+    must run before it is loaded); ``True`` when its program text cannot be read."""
+    try:
+        return "lapack" in compiled.as_text()
+    except Exception:  # noqa: BLE001  (unknown: assume it does)
+        return True
+
+
 def _store(path: Path, compiled, n_in: int) -> None:
     try:
         payload, _, out_tree = serialize_executable.serialize(compiled)
         meta = {"sha256": hashlib.sha256(payload).hexdigest(), "n_in": n_in, "n_out": out_tree.num_leaves,
-                "jax": jax.__version__}  # fmt: skip
+                "jax": jax.__version__, "lapack": _calls_lapack(compiled)}  # fmt: skip
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".tmp{os.getpid()}")
         tmp.write_bytes(_FORMAT + json.dumps(meta).encode() + b"\n" + payload)
