@@ -13,7 +13,7 @@ from jax.tree_util import Partial
 import gaitjax
 from gaitjax import MissingDataError, ModelBuilder, ModelError, ProjectionError
 from gaitjax.kinematics import gamma, measured_coordinates, nu, phi, phi_q, solve_frame
-from gaitjax.testing.models import smooth_motion
+from gaitjax.testing.models import four_bar, smooth_motion
 
 @partial(jax.jit, static_argnames="method")
 def solve(model, motion, q, t, method):
@@ -91,21 +91,6 @@ def test_exact_kinematics_reproduced(tree_name, request):
 
 # ---------------------------------------------------------------- a closed loop: the four-bar
 A, B, C, D = 0.1, 0.3, 0.25, 0.35  # crank, coupler, rocker, ground: a Grashof crank-rocker
-
-
-def four_bar():
-    b = ModelBuilder()
-    b.vector("z", fixed=(0, 0, 1))
-    b.body("ground", points=("a", "d", "g"), vector="z")
-    b.body("crank", points=("a", "b"), vector="z")
-    b.body("coupler", points=("b", "c"), vector="z")
-    b.body("rocker", points=("d", "c"), vector="z")
-    b.base("ground")
-    b.revolute("crank", "ground", "crank", point="a", axis="z", reference=(("a", "d"), ("a", "b")))
-    b.revolute("b", "crank", "coupler", point="b", axis="z", reference=None)
-    b.revolute("d", "ground", "rocker", point="d", axis="z", reference=None)
-    b.revolute("c", "coupler", "rocker", point="c", axis="z", reference=None)
-    return b.build()
 
 
 def four_bar_pose(angle):

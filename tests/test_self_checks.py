@@ -16,8 +16,7 @@ from gaitjax import FlaggedFramesError, ProjectionError, fitting
 from gaitjax.dynamics import BodyInertia, inverse_dynamics, mass_orthogonal_kinematics
 from gaitjax.kinematics import CHECK_TOL, SINGULAR, Kinematics, row_scales
 from gaitjax.kinematics.solve import block_inverses
-from gaitjax.model import ModelBuilder
-from gaitjax.testing.models import double_pendulum, smooth_motion
+from gaitjax.testing.models import double_pendulum, four_bar, smooth_motion
 from gaitjax.testing.oracle import exact_kinematics, random_inertia
 
 
@@ -81,18 +80,7 @@ def toggle_four_bar():
     """A four-bar whose coupler and rocker are collinear at crank angle π (``B + C = A + D``):
     there the loop's Jacobian loses rank (a change point), elsewhere it is regular."""
     A, B, C, D = 0.1, 0.2, 0.25, 0.35
-    b = ModelBuilder()
-    b.vector("z", fixed=(0, 0, 1))
-    b.body("ground", points=("a", "d", "g"), vector="z")
-    b.body("crank", points=("a", "b"), vector="z")
-    b.body("coupler", points=("b", "c"), vector="z")
-    b.body("rocker", points=("d", "c"), vector="z")
-    b.base("ground")
-    b.revolute("crank", "ground", "crank", point="a", axis="z", reference=(("a", "d"), ("a", "b")))
-    b.revolute("b", "crank", "coupler", point="b", axis="z", reference=None)
-    b.revolute("d", "ground", "rocker", point="d", axis="z", reference=None)
-    b.revolute("c", "coupler", "rocker", point="c", axis="z", reference=None)
-    topo = b.build()
+    topo = four_bar()
 
     def pose(angle):
         pb = A * np.array([np.cos(angle), np.sin(angle), 0.0])

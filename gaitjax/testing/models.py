@@ -16,7 +16,7 @@ from ..kinematics.measure import measured_coordinates
 from ..model import ModelBuilder
 from .trees import ExactTree
 
-__all__ = ["double_pendulum", "humanoid", "smooth_motion"]
+__all__ = ["double_pendulum", "four_bar", "humanoid", "smooth_motion"]
 
 
 def double_pendulum() -> ExactTree:
@@ -37,6 +37,24 @@ def double_pendulum() -> ExactTree:
         ax1=[0, 0, 1], u2=[0, -1.0, 0],
     )  # fmt: skip
     return ExactTree(topo, np.array([pos[n] for n in topo.slot_names], dtype=float))
+
+
+def four_bar():
+    """The `Topology` of a planar four-bar linkage: ground (points a, d, g), crank a–b,
+    coupler b–c and rocker d–c on revolutes about z, the crank's angle its one driver; a
+    closed loop, so it runs on the dense path."""
+    b = ModelBuilder()
+    b.vector("z", fixed=(0, 0, 1))
+    b.body("ground", points=("a", "d", "g"), vector="z")
+    b.body("crank", points=("a", "b"), vector="z")
+    b.body("coupler", points=("b", "c"), vector="z")
+    b.body("rocker", points=("d", "c"), vector="z")
+    b.base("ground")
+    b.revolute("crank", "ground", "crank", point="a", axis="z", reference=(("a", "d"), ("a", "b")))
+    b.revolute("b", "crank", "coupler", point="b", axis="z", reference=None)
+    b.revolute("d", "ground", "rocker", point="d", axis="z", reference=None)
+    b.revolute("c", "coupler", "rocker", point="c", axis="z", reference=None)
+    return b.build()
 
 
 def _limb(b, side, parent, parent_vec, root, mid, end, tip, root_ref, forward, heel=None):
