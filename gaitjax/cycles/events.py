@@ -30,9 +30,6 @@ import numpy as np
 
 __all__ = ["Event", "gait_events", "kinematic_events", "plate_events"]
 
-KINDS = ("heel_strike", "toe_off")
-
-
 @dataclass(frozen=True)
 class Event:
     """One gait event: `side` (``'r'``/``'l'``), `kind` (``'heel_strike'``/``'toe_off'``),
@@ -144,21 +141,22 @@ def _crossing(t, f, i, level) -> float:
 
 
 def _extrema(t, x, w: int, prominence: float) -> list[float]:
-    """Times of the local maxima of `x`: the largest within `w` frames either side, rising at
-    least `prominence` above the lowest value on each side within that window."""
-    times = []
-    n = len(x)
-    for i in range(1, n - 1):
-        lo, hi = max(0, i - w), min(n, i + w + 1)
-        if x[i] < x[lo:hi].max() or (x[lo:i] == x[i]).any():
-            continue
-        if x[i] - x[lo:i].min() < prominence or x[i] - x[i + 1 : hi].min() < prominence:
-            continue
-        a, b, c = x[i - 1], x[i], x[i + 1]
-        curvature = a - 2 * b + c
-        offset = 0.5 * (a - c) / curvature if curvature < 0 else 0.0
-        times.append(float(t[i] + offset * (t[i + 1] - t[i])))
-    return times
+    """Times of the local maxima of `x`: the largest within `w` frames either side (the first
+    of equals), rising at least `prominence` above the lowest value on each side within that
+    window, never at the trial's first or last frame."""
+    x = np.asarray(x, dtype=np.float64)
+
+    def windows(fill):  # (n, 2w + 1): frame i's window, beyond the trial's ends `fill`
+        return np.lib.stride_tricks.sliding_window_view(np.pad(x, w, constant_values=fill), 2 * w + 1)
+
+    low, high = windows(np.inf), windows(-np.inf)
+    peak = ((x >= high.max(axis=1)) & ~(high[:, :w] == x[:, None]).any(axis=1)
+            & (x - low[:, :w].min(axis=1) >= prominence) & (x - low[:, w + 1 :].min(axis=1) >= prominence))
+    i = np.flatnonzero(peak[1:-1]) + 1
+    a, b, c = x[i - 1], x[i], x[i + 1]
+    curvature = a - 2 * b + c
+    offset = np.where(curvature < 0, 0.5 * (a - c) / np.where(curvature < 0, curvature, 1.0), 0.0)
+    return list(t[i] + offset * (t[i + 1] - t[i]))
 
 
 def _event(side: str, kind: str, time: float, t, source: str) -> Event:
