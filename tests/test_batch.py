@@ -2,11 +2,15 @@
 walking trial, a noisier copy, a broken trial and a lower-body C3D trial (the sagittal leg)
 gives, per trial, exactly the files of ``gaitjax analyze``, reports the broken one and goes on;
 a rerun does only the missing work; a local Dask cluster of two worker processes gives the
-same numbers."""
+same numbers, also when one of them dies."""
 
 import csv
 import json
+import os
 import shutil
+import signal
+import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
@@ -200,11 +204,19 @@ def test_a_rerun_does_only_the_missing_work(sequential, study):
 
 
 @pytest.mark.slow
-def test_a_local_dask_cluster_of_two_workers_gives_the_same_numbers(sequential, study, tmp_path):
+def test_a_local_dask_cluster_of_two_workers_gives_the_same_numbers_when_one_dies(sequential, study, tmp_path):
+    """The worker analysing the walking trial is killed (SIGKILL) a second into it: the trial
+    is retried on the other worker, and every number is still that of the sequential run."""
     pytest.importorskip("distributed")
     client = batch.local_client(2)
     try:
-        cohort = batch.run(study / "study.toml", tmp_path, client=client, progress=False)
+        pids = client.run(os.getpid)
+        with ThreadPoolExecutor(1) as pool:
+            running = pool.submit(batch.run, study / "study.toml", tmp_path, client=client, progress=False)
+            victim = _worker_running(client, "gaitjax-S01/walk1-", seconds=1.0)
+            os.kill(pids[victim], signal.SIGKILL)
+            cohort = running.result(timeout=300)
+        assert pids[victim] not in client.run(os.getpid).values()  # the worker did die
     finally:
         cluster = client.cluster
         client.close()
@@ -212,3 +224,17 @@ def test_a_local_dask_cluster_of_two_workers_gives_the_same_numbers(sequential, 
     assert [r["status"] for r in cohort.rows] == ["ok", "ok", "failed", "ok"]
     for trial in ("S01/walk1", "S01/noisy", "S03/bmc"):
         np.testing.assert_array_equal(_moments(tmp_path / trial), _moments(sequential.out / trial))
+    assert not list(tmp_path.glob("*/.*.tmp-*"))  # the dead worker's half-written folder is gone
+
+
+def _worker_running(client, prefix: str, seconds: float) -> str:
+    """The address of the worker that has been running the task whose key starts with `prefix`
+    for `seconds`."""
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        for worker, keys in client.processing().items():
+            if any(str(k).startswith(prefix) for k in keys):
+                time.sleep(seconds)
+                return worker
+        time.sleep(0.05)
+    raise AssertionError(f"no worker ran {prefix}* within two minutes")

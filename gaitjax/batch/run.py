@@ -107,6 +107,8 @@ def analyze_spec(spec: TrialSpec, out: str) -> dict:
     """One trial, as ``gaitjax analyze`` runs it, into ``out/<subject>/<trial>/``; its summary
     row (status ``failed`` with the error message instead of raising)."""
     final = Path(out) / spec.subject / spec.trial
+    for stale in final.parent.glob(f".{spec.trial}.tmp-*"):  # left by a worker that died on this trial
+        shutil.rmtree(stale, ignore_errors=True)
     tmp = final.with_name(f".{spec.trial}.tmp-{os.getpid()}")
     start = time.perf_counter()
     try:
