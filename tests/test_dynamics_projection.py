@@ -3,6 +3,7 @@ humanoid: the tree and the dense path against the constrained minimum built inde
 null-space basis (SciPy), exact motion left unchanged, and the driver moments unchanged by the
 acceleration projection."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -49,14 +50,17 @@ def test_equals_the_constrained_minimum(case, method):
     model, rows = tree.model, len(tree.topology.dot_rows)
     proj = mass_orthogonal_kinematics(model, inertia, noisy, noisy, method=method)
     zero = lambda t: jnp.zeros(tree.topology.n_dof)  # noqa: E731
+    jacobian = jax.jit(lambda q, t: phi_q(model, zero, q, t))  # one compile, not hundreds of eager ops
+    mass = jax.jit(lambda q: mass_matrix(model, inertia, q))
+    accelerations = jax.jit(lambda q, qd, t: gamma(model, zero, q, qd, t))
     for i in range(T):
         q = noisy.q[i]
-        A = np.asarray(phi_q(model, zero, q, noisy.t[i]))[:rows]
-        M = np.asarray(mass_matrix(model, inertia, q))
+        A = np.asarray(jacobian(q, noisy.t[i]))[:rows]
+        M = np.asarray(mass(q))
         c2 = np.asarray(coordinate_scales(model)) ** 2  # W = M + ε C⁻², ε = 10⁻⁹ tr(C M C)/n
         W = M + 1e-9 * np.sum(np.diag(M) * c2) / len(M) * np.diag(1.0 / c2)
         qd = _constrained_minimum(W, A, np.zeros(rows), np.asarray(noisy.qd[i]))
-        g = np.asarray(gamma(model, zero, q, qd, noisy.t[i]))[:rows]
+        g = np.asarray(accelerations(q, qd, noisy.t[i]))[:rows]
         qdd = _constrained_minimum(W, A, g, np.asarray(noisy.qdd[i]))
         np.testing.assert_allclose(proj.qd[i], qd, atol=1e-9 * np.abs(qd).max())
         np.testing.assert_allclose(proj.qdd[i], qdd, atol=1e-9 * np.abs(qdd).max())
