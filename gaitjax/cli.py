@@ -464,5 +464,18 @@ def main(argv: list[str] | None = None) -> int:
     return args.run(args)
 
 
+def run() -> None:
+    """The ``gaitjax`` command: `main`, then out of the process without Python's teardown of JAX
+    and XLA (half a second after a run), once the programs built in the background are in the
+    program cache and the output is flushed."""
+    code = main()
+    from gaitjax.programs import wait_for_builds
+
+    wait_for_builds()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

@@ -59,6 +59,7 @@ __all__ = [
     "clear_memory",
     "stats",
     "structure_digest",
+    "wait_for_builds",
 ]
 
 #: Frames per call of a compiled program: large enough that per-call overhead vanishes, small
@@ -85,6 +86,19 @@ _counts = {"compiled": 0, "loaded": 0, "reused": 0}
 _count_lock = threading.Lock()
 _warned: set[str] = set()
 _builders: ThreadPoolExecutor | None = None
+
+
+def wait_for_builds() -> None:
+    """Wait for the programs still loading or compiling in the background (`FrameProgram.prepare`),
+    so that each compiled one has reached the program cache. A build that failed is left to the
+    call that needs it, which builds it again and raises there."""
+    for program in FrameProgram.instances:
+        for build in list(program.executables.values()):
+            if isinstance(build, Future):
+                try:
+                    build.result()
+                except Exception:  # noqa: BLE001
+                    pass
 
 
 def _count(what: str) -> None:

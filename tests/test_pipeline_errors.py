@@ -5,6 +5,8 @@ Where the input is good enough to pass every check, the JAX stages are cut off b
 `gaitjax.pipeline.subject.whole_body` (the first JAX step) with a stub that raises `_Stop`, so these
 tests stay fast and never run the full pipeline."""
 
+import subprocess
+import sys
 import tomllib
 import warnings
 from dataclasses import replace
@@ -329,6 +331,19 @@ def test_cli_trc_without_units(tmp_path, capsys):
     )
     assert code == 2
     assert "nounits.trc: the header (Units) declares no units" in err and "units='mm'" in err
+
+
+def test_the_gaitjax_command_exits_with_mains_code_and_its_whole_output(tmp_path):
+    """``gaitjax`` (`gaitjax.cli.run`) leaves without Python's teardown: its exit code and every
+    line it printed still arrive."""
+    trc = tmp_path / "broken.trc"
+    trc.write_text("PathFileType\t4\t(X/Y/Z)\tbroken.trc\nnot a TRC file\n")
+    argv = ["analyze", "--markers", str(trc), "--forces", MOT, "--out", str(tmp_path / "out")]
+    done = subprocess.run([sys.executable, "-m", "gaitjax.cli", *argv], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2
+    assert done.stderr.startswith("gaitjax analyze: ") and "broken.trc" in done.stderr
+    done = subprocess.run([sys.executable, "-m", "gaitjax.cli", "model", "sagittal"], capture_output=True, text=True)
+    assert done.returncode == 0 and done.stdout.count("\n") >= 3
 
 
 def test_cli_csv_markers_without_units(walking, tmp_path, capsys):
