@@ -209,7 +209,7 @@ def plot_cycles(cycles: GaitCycles, png: str, *, title: str | None = None) -> No
     for col, joint in enumerate(("hip", "knee", "ankle")):
         for row, variable in enumerate((MOMENTS[joint] + per_kg, f"{joint}_{ANGLES[joint]}_angle")):
             ax = axes[row, col]
-            ax.set_title(variable.replace("_", " "), fontsize=9)
+            ax.set_title(variable.replace("_", " "), fontsize=9, y=1.0)
             for side in ("r", "l"):
                 if (side, variable) not in cycles.curves:
                     continue
@@ -237,7 +237,7 @@ def _plot_fit(fit, png: str) -> None:
     _decades(ax)
     ax.set_xlabel("step")
     ax.set_ylabel("objective")
-    ax.set_title(f"fit of {', '.join(fit.free)}: {fit.report.status}", fontsize=9)
+    ax.set_title(f"fit of {', '.join(fit.free)}: {fit.report.status}", fontsize=9, y=1.0)
     _save(fig, png)
 
 
@@ -295,7 +295,7 @@ def _plot_moments(result: Result, png: str, truth) -> None:
             if truth is not None and s == sides[0] and joint in truth:
                 ax.plot(result.t, truth[joint], "k", lw=0.8, label="true")
             key = result.joints[s].get(joint, ("support",))[0]
-            ax.set_title(f"{joint} ({s})" + (": extensors +" if joint == "support" else f": {key}"), fontsize=9)
+            ax.set_title(f"{joint} ({s})" + (": extensors +" if joint == "support" else f": {key}"), fontsize=9, y=1.0)
             ax.set_ylabel("N·m")
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")
