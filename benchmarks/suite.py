@@ -372,6 +372,9 @@ def stage_cohort(trials: int = 24) -> dict:
                 f'[subjects.S01.trials.walk{k:02d}]\nmarkers = "walk{k:02d}.csv"\nforces = "subject01_walk1_grf.mot"\n'
             )
         (root / "cohort.toml").write_text("\n".join(lines))
+        sizes = sorted({max(1, trials // 4), max(1, trials // 2), trials})
+        for n in sizes:  # the first n trials: the cost per trial as the cohort grows
+            (root / f"cohort{n}.toml").write_text("\n".join(lines[: n + 1]))
 
         def process(*args) -> float:
             start = time.perf_counter()
@@ -413,14 +416,34 @@ def stage_cohort(trials: int = 24) -> dict:
             runs[label] = process(
                 "batch", str(root / "cohort.toml"), "--out", str(root / label), "--no-progress", *extra
             )
+        growing = {}
+        for n in sizes:
+            label = f"growing_{n}"
+            wall = process(
+                "batch", str(root / f"cohort{n}.toml"), "--out", str(root / label), "--no-progress", "--workers", "2"
+            )
+            growing[n] = {"wall_s": wall, "per_trial_s": wall / n, "in_worker_s": _trial_seconds(root / label)}
         rows = (root / "batch_s" / "cohort" / "summary.csv").read_text().splitlines()[1:]
+        in_worker = _trial_seconds(root / "batch_2_workers_s")
     return {
         "trials": trials,
         "ok": sum(",ok," in r for r in rows),
         "per_process_s": Stats.of(sequential).asdict(),
         **runs,
         "trials_per_minute": {k.removesuffix("_s"): 60 * trials / v for k, v in runs.items()},
+        "in_worker_s": in_worker,
+        "growing_2_workers": growing,
     }
+
+
+def _trial_seconds(out: Path) -> dict:
+    """Median seconds of a trial inside its worker (reading, analysis, tables and plots), from
+    the cohort's ``summary.csv``."""
+    import csv
+
+    with open(out / "cohort" / "summary.csv", newline="") as fh:
+        seconds = [float(r["seconds"]) for r in csv.DictReader(fh) if r["status"] == "ok"]
+    return Stats.of(seconds).asdict()
 
 
 STAGES = {
@@ -761,6 +784,19 @@ def markdown(res: dict) -> str:
             f"| `gaitjax batch`, one process | {co['batch_s']:.1f} | {per['batch']:.0f} |",
             f"| `gaitjax batch --workers 1` | {co['batch_1_worker_s']:.1f} | {per['batch_1_worker']:.0f} |",
             f"| `gaitjax batch --workers 2` | {co['batch_2_workers_s']:.1f} | {per['batch_2_workers']:.0f} |",
+            "",
+            f"Inside a worker a trial takes {co['in_worker_s']['median']:.2f} s (median; reading, analysis, "
+            "tables and plots); the rest of a batch's wall time is starting the cluster and its workers "
+            "(importing JAX, loading the programs) and the cohort's own tables and plots. The cost per trial "
+            "as the cohort grows (`--workers 2`, the first n trials):",
+            "",
+            "| trials | wall s | s per trial | trials per minute | s per trial inside a worker |",
+            "|---:|---:|---:|---:|---:|",
+            *(
+                f"| {n} | {g['wall_s']:.1f} | {g['per_trial_s']:.2f} | {60 / g['per_trial_s']:.0f} | "
+                f"{g['in_worker_s']['median']:.2f} |"
+                for n, g in co["growing_2_workers"].items()
+            ),
         ]
     else:
         lines.append(f"{co['status']}.")

@@ -62,9 +62,11 @@ __all__ = [
     "wait_for_builds",
 ]
 
-#: Frames per call of a compiled program: large enough that per-call overhead vanishes, small
-#: enough that short trials waste little work on padding and one chunk's Jacobians stay small.
-CHUNK = 128
+#: Frames per call of a compiled program. Per-frame time is the same from 16 to 128 frames
+#: (measured on the 33-body consistency program), so a small chunk wastes little on padding
+#: (a 151-frame trial runs 160 frames, not 256) and a chunk's Newton loop, which lasts as long
+#: as its slowest frame, ends sooner.
+CHUNK = 32
 
 #: Frames per call on the dense reference paths, whose frames cost milliseconds each: short
 #: trials (tests, closed loops) are not padded to a whole `CHUNK`.
