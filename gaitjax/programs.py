@@ -78,9 +78,9 @@ DENSE_CHUNK = 8
 CACHE_MAX_MB = 500
 
 
-def chunk_by_method(options: dict) -> int:
-    """`CHUNK` for the ``tree`` path, `DENSE_CHUNK` for the ``dense`` one."""
-    return DENSE_CHUNK if options.get("method") == "dense" else CHUNK
+def chunk_by_method(options: dict, tree: int = CHUNK) -> int:
+    """`tree` frames (default `CHUNK`) for the ``tree`` path, `DENSE_CHUNK` for the ``dense`` one."""
+    return DENSE_CHUNK if options.get("method") == "dense" else tree
 
 
 _FORMAT = b"gaitjax-program 1\n"

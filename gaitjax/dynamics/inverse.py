@@ -363,7 +363,10 @@ def _program_frame(consts, frame, method):
     return dynamics_frame(model, inertia, loads, gravity, q, qd, qdd, method=method)
 
 
-_PROGRAM = FrameProgram("inverse_dynamics", _program_frame, chunk=chunk_by_method)
+#: Inverse dynamics runs 128 frames a call: unlike the projections its per-frame time grows at
+#: small chunks (measured on the 33-body model at 10,000 frames: 94 µs/frame in chunks of 128,
+#: 158 in chunks of 32), and a short trial's padding costs it little (~0.03 s a walking trial).
+_PROGRAM = FrameProgram("inverse_dynamics", _program_frame, chunk=lambda options: chunk_by_method(options, 128))
 
 
 def _check(model: Model, inertia: BodyInertia, kinematics, loads: Loads | None):
