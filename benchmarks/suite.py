@@ -77,13 +77,15 @@ def _synthetic_trial(frames: int):
 
 
 def _program(name: str) -> dict:
-    """Size and XLA's flop estimate of the compiled chunk program of stage `name` (one chunk
-    of `gaitjax.programs.CHUNK` frames)."""
-    from gaitjax.programs import CHUNK, FrameProgram
+    """Size and XLA's flop estimate of the compiled chunk program of stage `name` (per frame:
+    divided by the program's own chunk)."""
+    from gaitjax.programs import FrameProgram
 
-    compiled = FrameProgram.named(name).compiled()[-1]
+    program = FrameProgram.named(name)
+    key, compiled = [(k, e) for k, e in program.executables.items() if hasattr(e, "cost_analysis")][-1]
+    chunk = program.chunk_of(dict(key[-1]))
     cost = compiled.cost_analysis() or {}
-    return {"hlo_chars": len(compiled.as_text()), "flops_per_frame": float(cost.get("flops", float("nan"))) / CHUNK}
+    return {"hlo_chars": len(compiled.as_text()), "flops_per_frame": float(cost.get("flops", float("nan"))) / chunk}
 
 
 def stage_gaitjax(frames: int, repeats: int, numpy_frames: int) -> dict:
