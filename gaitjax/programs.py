@@ -3,11 +3,11 @@
 Every per-frame stage of gaitjax (driver values, the projection with its velocity and
 acceleration solves, the mass-orthogonal projection, inverse dynamics) runs as a
 `FrameProgram`: one XLA executable per stage, model structure, static options and chunk of
-`CHUNK` frames (`DENSE_CHUNK` on the dense reference paths), called chunk by chunk over a
-trial of any length (the last chunk padded by repeating its last frame). A subject's constants
-(lengths, angles, masses, …) are arguments of the program, never constants inside it, so
-another subject, another trial length, other marker data or loads, and the four kinematic
-variants all run through the same executable.
+frames (`CHUNK`; `DENSE_CHUNK` on the dense reference paths; or the stage's own), called chunk
+by chunk over a trial of any length (the last chunk padded by repeating its last frame). A
+subject's constants (lengths, angles, masses, …) are arguments of the program, never constants
+inside it, so another subject, another trial length, other marker data or loads, and the four
+kinematic variants all run through the same executable.
 
 Executables are also kept on disk, in `cache_dir()`: a later process loads them and neither
 traces, lowers nor compiles. An entry's name is a SHA-256 digest of everything the executable
