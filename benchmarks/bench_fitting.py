@@ -49,20 +49,9 @@ def _problem(frames: int) -> fitting.FitProblem:
 
 def _bundled() -> tuple[fitting.FitProblem, fitting.Bounds]:
     from gaitjax.examples import walking_example
-    from gaitjax.landmarks import load_marker_map
     from gaitjax.fitting import subject_problem
-    from gaitjax.pipeline import analyze_trial
 
-    ex = walking_example()
-    result = analyze_trial(
-        ex.markers,
-        ex.plates,
-        marker_map=load_marker_map(ex.marker_map),
-        static=ex.static,
-        mass=ex.mass,
-        height=ex.height,
-    )
-    problem, bounds, _ = subject_problem(result)
+    problem, bounds, _ = subject_problem(walking_example().analyze())
     return problem, bounds
 
 

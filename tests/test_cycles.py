@@ -81,18 +81,8 @@ def test_strides_pair_heel_strikes_of_one_side_and_find_the_toe_off():
 @pytest.mark.slow
 def test_walking_trial_plate_and_kinematic_events_agree_within_two_frames():
     from gaitjax.examples import walking_example
-    from gaitjax.landmarks import load_marker_map
-    from gaitjax.pipeline import analyze_trial
 
-    ex = walking_example()
-    result = analyze_trial(
-        ex.markers,
-        ex.plates,
-        marker_map=load_marker_map(ex.marker_map),
-        static=ex.static,
-        mass=ex.mass,
-        height=ex.height,
-    )
+    result = walking_example().analyze()
     pelvis = (result.points["hip_r"] + result.points["hip_l"]) / 2
     direction = progression(result.points, ("r", "l"))
     matched = 0

@@ -10,8 +10,6 @@ import pytest
 
 from gaitjax.dynamics.jcs import leg_joint_moments
 from gaitjax.examples import walking_example
-from gaitjax.landmarks import load_marker_map
-from gaitjax.pipeline import analyze_trial
 
 GRAVITY = np.array([0.0, -9.81, 0.0])
 VARIANT = "mass_orthogonal"
@@ -19,15 +17,7 @@ VARIANT = "mass_orthogonal"
 
 @pytest.fixture(scope="module")
 def walking():
-    ex = walking_example()
-    return analyze_trial(
-        ex.markers,
-        ex.plates,
-        marker_map=load_marker_map(ex.marker_map),
-        static=ex.static,
-        mass=ex.mass,
-        height=ex.height,
-    )
+    return walking_example().analyze()
 
 
 def _skew(v):
@@ -144,16 +134,7 @@ def test_moments_jcs_csv_and_the_hip_centres_in_the_summary(walking, tmp_path):
     hips = json.loads((tmp_path / "summary.json").read_text())["subject"]["hip_centres"]
     assert hips["method"] == {"hip_r": "harrington", "hip_l": "harrington"}
     # Bell's hips from a second run of the pipeline lie as far from Harrington's as the summary says.
-    ex = walking_example()
-    bell = analyze_trial(
-        ex.markers,
-        ex.plates,
-        marker_map=load_marker_map(ex.marker_map),
-        static=ex.static,
-        mass=ex.mass,
-        height=ex.height,
-        hip_centre="bell",
-    )
+    bell = walking_example().analyze(hip_centre="bell")
     for name in ("hip_r", "hip_l"):
         moved = 1e3 * np.mean(np.linalg.norm(bell.points[name] - walking.points[name], axis=1))
         assert hips["between_methods"][name]["harrington_to_bell_mm"] == pytest.approx(moved, rel=1e-9)

@@ -73,6 +73,22 @@ class WalkingExample:
     height: float
     marker_map: str = "opensim-gait2354"
 
+    def analyze(self, **options):
+        """This trial through `gaitjax.pipeline.analyze_trial` as ``gaitjax analyze --example
+        walking`` runs it; `options` are `analyze_trial`'s other keywords (``hip_centre``, …)."""
+        from ..landmarks import load_marker_map
+        from ..pipeline import analyze_trial
+
+        return analyze_trial(
+            self.markers,
+            self.plates,
+            marker_map=load_marker_map(self.marker_map),
+            static=self.static,
+            mass=self.mass,
+            height=self.height,
+            **options,
+        )
+
 
 def walking_example() -> WalkingExample:
     """OpenSim subject01: walk1 (41 markers, 60 Hz), its ground reactions and its static trial."""
