@@ -45,8 +45,8 @@ STATIC = str(DATA / "opensim_subject01" / "subject01_static.trc")
 MOT = str(DATA / "opensim_subject01" / "subject01_walk1_grf.mot")
 GAIT_RAW = str(DATA / "c3d" / "gait-raw.c3d")
 BMC = str(DATA / "c3d" / "BMC_Gait.c3d")
-#: The walking trial's plates, static trial and subject, as `gaitjax analyze` takes them.
-WALKING_SUBJECT = ("--forces", MOT, "--static", STATIC, "--mass", 72.6, "--height", 1.8)
+#: The walking trial's static trial and subject, as `gaitjax analyze` takes them.
+WALKING_SUBJECT = ("--static", STATIC, "--mass", 72.6, "--height", 1.8)
 PIG = resources.files("gaitjax.landmarks") / "maps" / "plug_in_gait_lower.toml"
 
 
@@ -220,6 +220,8 @@ def test_cli_gap_over_the_limit(walking, tmp_path, capsys):
         capsys,
         "--markers",
         csv,
+        "--forces",
+        MOT,
         *WALKING_SUBJECT,
         "--out",
         tmp_path / "out",
@@ -300,12 +302,7 @@ def test_cli_force_csv_on_another_time_base(walking, tmp_path, capsys):
         TRC,
         "--forces",
         csv,
-        "--static",
-        STATIC,
-        "--mass",
-        72.6,
-        "--height",
-        1.8,
+        *WALKING_SUBJECT,
         "--out",
         tmp_path / "out",
     )
@@ -325,6 +322,8 @@ def test_cli_trc_without_units(tmp_path, capsys):
         capsys,
         "--markers",
         trc,
+        "--forces",
+        MOT,
         *WALKING_SUBJECT,
         "--out",
         tmp_path / "out",
@@ -354,6 +353,8 @@ def test_cli_csv_markers_without_units(walking, tmp_path, capsys):
         capsys,
         "--markers",
         csv,
+        "--forces",
+        MOT,
         *WALKING_SUBJECT,
         "--out",
         tmp_path / "out",
@@ -374,12 +375,7 @@ def test_force_csv_without_units(walking, tmp_path, capsys):
         TRC,
         "--forces",
         csv,
-        "--static",
-        STATIC,
-        "--mass",
-        72.6,
-        "--height",
-        1.8,
+        *WALKING_SUBJECT,
         "--out",
         tmp_path / "out",
     )
