@@ -198,13 +198,16 @@ def check_model(model: Model, X: jax.Array) -> None:
         s = np.linalg.svd(A, compute_uv=False)
         return int(np.sum(s > 1e-9 * s[0] * max(A.shape))) if s.size else 0
 
-    mobility = topo.n_coordinates - rank(J[:n_dot])
+    rigid = rank(J[:n_dot])
+    mobility = topo.n_coordinates - rigid
     if mobility != topo.n_dof:
         raise ModelError(
             f"the model has {mobility} degrees of freedom but {topo.n_dof} drivers; every DOF needs exactly one driver"
         )
-    r = rank(J[:n_dot])
-    for k, d in enumerate(topo.drivers):
+    if rank(J) == rigid + topo.n_dof:  # each driver adds one to the rank: all independent
+        return
+    r = rigid
+    for k, d in enumerate(topo.drivers):  # the first driver that adds nothing
         r_new = rank(J[: n_dot + k + 1])
         if r_new == r:
             raise ModelError(
