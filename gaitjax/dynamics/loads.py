@@ -124,17 +124,25 @@ def no_loads(n_frames: int) -> Loads:
     return Loads(empty, empty, empty)
 
 
+def reciprocal_basis(e):
+    """The reciprocal bases ``eᵏ`` `(…, 3, 3)` (rows) of the bases ``e_k`` `(…, 3, 3)` (rows):
+    ``eᵏ·e_l = δ_kl``, i.e. the rows of ``E⁻¹`` for ``E = [e₁ e₂ e₃]``, as ``e¹ = (e₂ × e₃)/V``
+    and cyclically, ``V = e₁·(e₂ × e₃)`` (elementwise: no LAPACK call per frame)."""
+    crosses = jnp.cross(jnp.roll(e, -1, axis=-2), jnp.roll(e, -2, axis=-2))  # e₂×e₃, e₃×e₁, e₁×e₂
+    volume = jnp.sum(e[..., 0, :] * crosses[..., 0, :], axis=-1)
+    return crosses / volume[..., None, None]
+
+
 def load_wrench_y(bodies: tuple[int, ...], local: tuple[bool, ...], y, to_local, force, point, moment):
     """Generalized forces `(L, 4, 3)` of one frame's loads on their bodies' ``y``."""
     if not bodies:
         return jnp.zeros((0, 4, 3), y.dtype)
     idx = np.array(bodies)
     yb = y[idx]
-    E = jnp.swapaxes(yb[:, 1:], 1, 2)  # columns e₁, e₂, e₃
-    c_global = jnp.linalg.solve(E, (point - yb[:, 0])[..., None])[..., 0]
+    recip = reciprocal_basis(yb[:, 1:])  # (L, 3, 3): rows eᵏ, so c = E⁻¹ (r_P − r_i) = [eᵏ·(r_P − r_i)]
+    c_global = jnp.einsum("lkj,lj->lk", recip, point - yb[:, 0])
     c_local = jnp.einsum("lij,lj->li", to_local[idx], point)
     c = jnp.where(np.array(local)[:, None], c_local, c_global)
     coeff = jnp.concatenate([jnp.ones_like(c[:, :1]), c], axis=1)
-    recip = jnp.linalg.inv(E)  # rows: the reciprocal basis eᵏ
     pure = 0.5 * jnp.cross(moment[:, None, :], recip)
     return coeff[:, :, None] * force[:, None, :] + jnp.concatenate([jnp.zeros_like(pure[:, :1]), pure], axis=1)

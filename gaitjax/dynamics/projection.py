@@ -43,7 +43,7 @@ from ..kinematics import Kinematics
 from ..kinematics.checks import CHECK_TOL, Check, backward_error, enforce, singularity_checks
 from ..kinematics.constraints import coordinate_scales, driver_values, gamma, no_motion, phi, phi_q, row_scales
 from ..kinematics.measure import frame_ranges
-from ..kinematics.solve import dense_singularity, linear_solver, resolve_method
+from ..kinematics.solve import cholesky, cholesky_solve, dense_singularity, linear_solver, resolve_method
 from ..model import Model
 from ..programs import FrameProgram, chunk_by_method
 from .inertia import BodyInertia
@@ -140,11 +140,11 @@ def _tree_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
         WN = WN + jnp.zeros((n + 1, N.shape[1])).at[idx].add(jnp.einsum("bij,bjk->bik", Mb, Nb))[:n]
         trace = trace + jnp.sum(jnp.diagonal(Mb, axis1=1, axis2=2) * c2[idx])
     WN = WN + 1e-9 * trace / n * N / c2[:n, None]
-    gram = jsl.cho_factor(N.T @ WN)
+    gram = cholesky(N.T @ WN)
 
     def project(x_ref, b):
         x0 = solve(fac, jnp.concatenate([b, jnp.zeros(n - rows)]))
-        return x0 + N @ jsl.cho_solve(gram, WN.T @ (x_ref - x0))
+        return x0 + N @ cholesky_solve(gram, WN.T @ (x_ref - x0))
 
     qd = project(qd_ref, jnp.zeros(rows))
     g = gamma(model, motion, q, qd, t)[:rows]

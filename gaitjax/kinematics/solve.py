@@ -42,6 +42,8 @@ __all__ = [
     "Factorization",
     "FrameSolution",
     "block_inverses",
+    "cholesky",
+    "cholesky_solve",
     "dense_singularity",
     "linear_solver",
     "owned_blocks",
@@ -186,6 +188,36 @@ def small_inverse(A: jax.Array) -> tuple[jax.Array, jax.Array]:
 
     M, smallest = lax.fori_loop(0, k, eliminate, (M, jnp.full(A.shape[:-2], jnp.inf, A.dtype)))
     return M[..., k:], smallest
+
+
+def cholesky(A: jax.Array) -> jax.Array:
+    """Lower-triangular ``L`` with ``A = L Lᵀ`` of a symmetric positive definite `A` `(k, k)`,
+    column by column (elementwise work in a loop of ``k`` steps: under `vmap` no LAPACK call per
+    frame, and no LAPACK kernels for a loaded executable to need)."""
+    k = A.shape[-1]
+    idx = jnp.arange(k)
+
+    def column(j, L):
+        v = A[:, j] - L @ L[j]  # L's columns ≥ j are still zero
+        return L.at[:, j].set(jnp.where(idx >= j, v / jnp.sqrt(v[j]), 0.0))
+
+    return lax.fori_loop(0, k, column, jnp.zeros_like(A))
+
+
+def cholesky_solve(L: jax.Array, b: jax.Array) -> jax.Array:
+    """``x`` `(k,)` with ``L Lᵀ x = b``, `L` from `cholesky`: forward then backward substitution."""
+    k = L.shape[-1]
+
+    def forward(j, y):
+        return y.at[j].set((b[j] - L[j] @ y) / L[j, j])  # y's entries ≥ j are still zero
+
+    y = lax.fori_loop(0, k, forward, jnp.zeros_like(b))
+
+    def backward(i, x):
+        j = k - 1 - i
+        return x.at[j].set((y[j] - L[:, j] @ x) / L[j, j])  # x's entries ≤ j are still zero
+
+    return lax.fori_loop(0, k, backward, jnp.zeros_like(b))
 
 
 def block_inverses(blocks: list[jax.Array], points: list[np.ndarray], length: jax.Array):
