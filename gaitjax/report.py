@@ -35,8 +35,10 @@ matplotlib is imported only here, and only its object-oriented `Figure` (never p
 from __future__ import annotations
 
 import csv
+import gc
 import os
 import threading
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -120,6 +122,27 @@ def write_outputs(
     (parameters before and after, objective history, each term's share, base residuals before
     and after) and `fit.png` (the objective's history).
     **Returns:** the paths written."""
+    with _older_objects_frozen():
+        return _write_outputs(result, out, truth, fit, subject, trial)
+
+
+@contextmanager
+def _older_objects_frozen():
+    """Keep the objects that exist now out of the garbage collector's passes for the block
+    (`gc.freeze`), then hand them back (`gc.unfreeze`): matplotlib allocates enough to trigger
+    collections that would otherwise walk every JAX and NumPy object of the process, a quarter
+    of the plots' time. A process that froze objects itself is left as it is."""
+    if gc.get_freeze_count():
+        yield
+        return
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
+def _write_outputs(result: Result, out, truth, fit, subject: str, trial: str | None) -> list[str]:
     os.makedirs(out, exist_ok=True)
     paths: list[str] = []
 
@@ -280,7 +303,9 @@ def _decades(ax) -> None:
 
 
 def _save(fig, png: str) -> None:
-    fig.savefig(png, dpi=90)
+    """Write `fig` as a PNG at 90 dpi, zlib level 1: plots of a few colours compress almost as
+    well at the fastest level, in half the encoding time of the default (6)."""
+    fig.savefig(png, dpi=90, pil_kwargs={"compress_level": 1})
 
 
 def _plot_moments(result: Result, png: str, truth) -> None:
