@@ -227,6 +227,50 @@ def test_a_local_dask_cluster_of_two_workers_gives_the_same_numbers_when_one_die
     assert not list(tmp_path.glob("*/.*.tmp-*"))  # the dead worker's half-written folder is gone
 
 
+@pytest.mark.slow
+def test_a_trial_whose_worker_dies_twice_fails_and_the_others_finish(sequential, study, tmp_path):
+    """The worker running the walking trial is killed while it writes the trial's outputs, and
+    so is the one that retries it: the trial is reported failed (lost twice, Dask's
+    KilledWorker), with no half-written folder left, and the other trial's numbers are those
+    of the sequential run."""
+    pytest.importorskip("distributed")
+    (study / "two.toml").write_text(MANIFEST.split("[subjects.S02]")[0])  # S01: walk1 and noisy
+    client = batch.local_client(2)
+    try:
+        with ThreadPoolExecutor(1) as pool:
+            running = pool.submit(batch.run, study / "two.toml", tmp_path, client=client, progress=False)
+            killed: list[int] = []
+            for _ in range(2):  # the writing attempt's folder is named by its worker's pid
+                _wait_for(lambda: _writer(tmp_path / "S01", "walk1", killed) or running.done(), "walk1's outputs")  # noqa: B023
+                assert not running.done(), running.result().rows
+                killed.append(_writer(tmp_path / "S01", "walk1", killed))
+                os.kill(killed[-1], signal.SIGKILL)
+            cohort = running.result(timeout=300)
+    finally:
+        cluster = client.cluster
+        client.close()
+        cluster.close()
+    walk, noisy = cohort.rows
+    assert (walk["status"], noisy["status"]) == ("failed", "ok")
+    assert walk["error"].startswith("KilledWorker")
+    np.testing.assert_array_equal(_moments(tmp_path / "S01" / "noisy"), _moments(sequential.out / "S01" / "noisy"))
+    assert not (tmp_path / "S01" / "walk1").exists() and not list(tmp_path.glob("*/.*.tmp-*"))
+
+
+def _writer(folder: Path, trial: str, killed) -> int | None:
+    """The pid of a worker writing `trial`'s outputs into `folder` now, other than `killed`."""
+    pids = [int(p.name.rpartition("-")[2]) for p in folder.glob(f".{trial}.tmp-*")]
+    return next((p for p in pids if p not in killed), None)
+
+
+def _wait_for(condition, what: str) -> None:
+    deadline = time.monotonic() + 120
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"waited two minutes for {what}")
+        time.sleep(0.01)
+
+
 def _worker_running(client, prefix: str, seconds: float) -> str:
     """The address of the worker that has been running the task whose key starts with `prefix`
     for `seconds`."""

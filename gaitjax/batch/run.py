@@ -71,11 +71,13 @@ def run(manifest, out, *, client=None, progress: bool = True) -> Cohort:
             for spec in todo
         }
         for future in as_completed(futures):
-            spec = futures[future]
+            spec = futures.pop(future)
             try:
                 rows[spec.name] = future.result()
             except Exception as e:  # noqa: BLE001  (a worker lost twice: the trial fails, the cohort goes on)
+                _remove_partial(out, spec)  # the dead workers' half-written folders
                 rows[spec.name] = _row(spec, "failed", f"{type(e).__name__}: {e}")
+            future.release()  # else a worker that dies later takes the row with it, and Dask reruns the trial
             bar.update(rows[spec.name])
     bar.close()
     ordered = tuple(rows[spec.name] for spec in manifest.trials)
@@ -107,8 +109,7 @@ def analyze_spec(spec: TrialSpec, out: str) -> dict:
     """One trial, as ``gaitjax analyze`` runs it, into ``out/<subject>/<trial>/``; its summary
     row (status ``failed`` with the error message instead of raising)."""
     final = Path(out) / spec.subject / spec.trial
-    for stale in final.parent.glob(f".{spec.trial}.tmp-*"):  # left by a worker that died on this trial
-        shutil.rmtree(stale, ignore_errors=True)
+    _remove_partial(out, spec)  # left by a worker that died on this trial
     tmp = final.with_name(f".{spec.trial}.tmp-{os.getpid()}")
     start = time.perf_counter()
     try:
@@ -133,6 +134,12 @@ def analyze_spec(spec: TrialSpec, out: str) -> dict:
             f"{type(e).__name__}: {e} (at {where.filename}:{where.lineno})",
             seconds=time.perf_counter() - start,
         )
+
+
+def _remove_partial(out, spec: TrialSpec) -> None:
+    """Remove the temporary folders ``.<trial>.tmp-<pid>`` of this trial's unfinished attempts."""
+    for partial in (Path(out) / spec.subject).glob(f".{spec.trial}.tmp-*"):
+        shutil.rmtree(partial, ignore_errors=True)
 
 
 def _analyze(spec: TrialSpec):
