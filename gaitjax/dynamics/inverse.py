@@ -40,10 +40,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..kinematics.checks import CHECK_TOL, SINGULAR, Check, backward_error, enforce, singularity_checks
-from ..kinematics.constraints import coordinate_scales, length_scale, local_jacobian, no_motion, phi_q, row_scales
+from ..kinematics.constraints import coordinate_scales, local_jacobian, no_motion, phi_q, row_scales
 from ..kinematics.consistency import KinematicsError
 from ..kinematics.measure import require_x64
-from ..kinematics.solve import block_inverses, dense_singularity, resolve_method
+from ..kinematics.solve import (
+    dense_singularity,
+    resolve_method,
+    tree_factor,
+    tree_solve_transposed,
+    tree_structure,
+)
 from ..model import Model, Topology
 from ..programs import FrameProgram, chunk_by_method
 from .expanded import expansion, phi_expanded
@@ -232,24 +238,9 @@ def _tree_frame(model: Model, inertia, loads, gravity, q, qd, qdd, f, p, n):
     Q = _pullback(topo, bm, q, Qy, topo.n_slots)
     # Φ_qᵀ λ = −Q by backward substitution, leaves first.
     _, grads = local_jacobian(model, no_motion(topo), q, 0.0)
-    acc = jnp.concatenate([-Q, jnp.zeros((1, 3), q.dtype)])  # + the zero slot
-    lam = jnp.zeros(topo.n_constraints, q.dtype)
-    G_blocks, D_blocks = [], []
-    for blk in lay.blocks:
-        G = grads[blk.rows]  # (nb, 3C, S, 3)
-        own = blk.local[..., None] == np.arange(blk.cols.shape[1])
-        G_blocks.append(G)
-        D_blocks.append(jnp.einsum("brsk,brsc->brck", G, own.astype(G.dtype)).reshape(G.shape[0], G.shape[1], -1))
-    inverses, pivots = block_inverses(D_blocks, [blk.points for blk in lay.blocks], length_scale(model))
-    pivot = jnp.ones(len(topo.bodies), q.dtype)
-    for blk, p in zip(lay.blocks, pivots, strict=True):
-        pivot = pivot.at[blk.bodies].set(p)
-    for blk, G, D_inv in zip(lay.blocks, G_blocks, inverses, strict=True):
-        rhs = acc[blk.cols].reshape(G.shape[0], -1)
-        lb = jnp.einsum("bji,bj->bi", D_inv, rhs)  # D_bᵀ λ_b = rhs
-        lam = lam.at[blk.rows].set(lb)
-        off = G * (blk.local < 0)[..., None]
-        acc = acc.at[lay.slots[blk.rows]].add(-off * lb[..., None, None])
+    struct = tree_structure(topo)
+    factors, pivot = tree_factor(model, struct, grads)
+    lam = tree_solve_transposed(topo, struct, factors, -Q.reshape(-1))
     JT = jnp.zeros((topo.n_slots + 1, 3), q.dtype).at[lay.slots].add(grads * lam[:, None, None])
     s = row_scales(model)
     norms = jnp.zeros((topo.n_slots + 1, 3), q.dtype).at[lay.slots].add(jnp.abs(grads) / s[:, None, None])
@@ -438,7 +429,7 @@ def inverse_dynamics(
     **Returns:** `InverseDynamics`.
     """
     loads = _check(model, inertia, kinematics, loads)
-    method, g = _resolve(model.topology, method), _gravity(gravity)
+    method, g = resolve_method(model.topology, method), _gravity(gravity)
     frames = (kinematics.q, kinematics.qd, kinematics.qdd, replace(loads, names=()))
     out = _PROGRAM((model, inertia.numpy(), g), frames, method=method)
     error, pivot = out[2], out[3]
@@ -467,12 +458,7 @@ def prepare_programs(model: Model, inertia: BodyInertia, loads: Loads | None = N
         names=(),
     )
     frame = (np.zeros((1, n)), np.zeros((1, n)), np.zeros((1, n)), one)
-    _PROGRAM.prepare((model, inertia.numpy(), np.zeros(3)), frame, method=_resolve(model.topology, method))
-
-
-def _resolve(topology: Topology, method: str) -> str:
-    """`resolve_method` on the structure of the multipliers' tree solve (`layout`)."""
-    return resolve_method(topology, method, structured=layout(topology).blocks is not None)
+    _PROGRAM.prepare((model, inertia.numpy(), np.zeros(3)), frame, method=resolve_method(model.topology, method))
 
 
 def _gravity(gravity) -> np.ndarray:

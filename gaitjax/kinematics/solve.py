@@ -6,8 +6,10 @@ Two interchangeable paths:
   (any model, redundant constraints and closed loops included).
 - ``tree``: for open trees. Each body *owns* the slots it does not share with a body nearer the
   base, and the rows whose deepest slot it owns. Ordered by depth, ``Φ_q`` is then block lower
-  triangular with square diagonal blocks of at most 12 × 12, so every solve is a forward
-  substitution from the base to the leaves, bodies of one depth batched together.
+  triangular with square diagonal blocks of at most 12 × 12, so ``Φ_q x = b`` is a forward
+  substitution from the base to the leaves and ``Φ_qᵀ λ = b`` a backward one from the leaves to
+  the base, bodies of one depth batched together; the diagonal blocks, which need no order, are
+  inverted all blocks of one size at once.
 Both take and return one frame; `vmap` runs them over a trial.
 """
 
@@ -50,6 +52,8 @@ __all__ = [
     "slot_bodies",
     "small_inverse",
     "solve_frame",
+    "tree_factor",
+    "tree_solve_transposed",
     "tree_structure",
     "TreeStructure",
 ]
@@ -62,12 +66,14 @@ class _Group:
     `rows` `(nb, 3C)`: their constraint rows. `own` `(nb, 3C, S, C)`: one-hot, which owned slot
     each row slot is (all zero for slots of nearer bodies). `known` `(nb, 3C, S)`: where to find
     each row slot in the solution so far (0: the zero row, for own and zero slots). `bodies`
-    `(nb,)`; `points` `(nb, 3C)`: whether each block column is a point coordinate."""
+    `(nb,)`; `slots` `(nb, C)` the owned slots, the block columns' order; `points` `(nb, 3C)`:
+    whether each block column is a point coordinate."""
 
     rows: np.ndarray
     own: np.ndarray
     known: np.ndarray
     bodies: np.ndarray
+    slots: np.ndarray
     points: np.ndarray
 
 
@@ -155,7 +161,7 @@ def tree_structure(topology: Topology) -> TreeStructure | None:
             row_slot = slots[rows]  # (nb, 3C, S)
             own = (row_slot[..., None] == owned[:, None, None, :]).astype(np.float64)
             points = np.repeat(owned < topology.n_points, 3, axis=1)
-            groups.append(_Group(rows, own, position[row_slot], bodies, points))  # sees nearer depths only
+            groups.append(_Group(rows, own, position[row_slot], bodies, owned, points))  # sees nearer depths only
             solved_here.append(owned.ravel())
         for owned in solved_here:
             position[owned] = filled + np.arange(len(owned))
@@ -244,20 +250,34 @@ def block_inverses(blocks: list[jax.Array], points: list[np.ndarray], length: ja
     return inverses, pivots
 
 
-def _tree_factor(model: Model, struct: TreeStructure, grads: jax.Array):
-    """Per group: the rows' gradients on slots of nearer bodies and the inverse diagonal
-    blocks (`block_inverses`); and each body's smallest relative pivot `(B,)` (1 for bodies
-    owning no slot)."""
-    blocks = []
-    for g in struct.groups:
-        G = grads[g.rows]  # (nb, 3C, S, 3)
-        D = jnp.einsum("brsk,brsc->brck", G, g.own).reshape(G.shape[0], G.shape[1], -1)
-        blocks.append((G * (g.own.sum(-1) == 0)[..., None], D))
-    inverses, pivots = block_inverses([D for _, D in blocks], [g.points for g in struct.groups], length_scale(model))
+def tree_factor(model: Model, struct: TreeStructure, grads: jax.Array):
+    """The factorization of ``Φ_q`` on the tree path from its nonzeros `grads` `(m, S, 3)`
+    (`local_jacobian`): per group of `struct`, the rows' gradients on slots of nearer bodies and
+    the inverse diagonal blocks (`block_inverses`); and each body's smallest relative pivot
+    `(B,)` (1 for bodies owning no slot). The blocks of one size are gathered and inverted
+    together, whatever their depth."""
+    groups = struct.groups
+    sizes = sorted({g.rows.shape[1] for g in groups})
+    members = [[i for i, g in enumerate(groups) if g.rows.shape[1] == k] for k in sizes]
+
+    def joined(field, idx):
+        return np.concatenate([getattr(groups[i], field) for i in idx])
+
+    off, blocks = [], []
+    for idx in members:
+        own = joined("own", idx)
+        G = grads[joined("rows", idx)]  # (nb, 3C, S, 3)
+        blocks.append(jnp.einsum("brsk,brsc->brck", G, own).reshape(G.shape[0], G.shape[1], -1))
+        off.append(G * (own.sum(-1) == 0)[..., None])
+    inverses, pivots = block_inverses(blocks, [joined("points", idx) for idx in members], length_scale(model))
+    factors = [None] * len(groups)
     pivot = jnp.ones(len(model.topology.bodies), grads.dtype)
-    for g, p in zip(struct.groups, pivots, strict=True):
-        pivot = pivot.at[g.bodies].set(p)
-    return [(off, inv) for (off, _), inv in zip(blocks, inverses, strict=True)], pivot
+    for idx, o, inv, p in zip(members, off, inverses, pivots, strict=True):
+        pivot = pivot.at[joined("bodies", idx)].set(p)
+        splits = np.cumsum([groups[i].rows.shape[0] for i in idx])[:-1]
+        for i, o_i, inv_i in zip(idx, jnp.split(o, splits), jnp.split(inv, splits), strict=True):
+            factors[i] = (o_i, inv_i)
+    return factors, pivot
 
 
 def _tree_solve(struct: TreeStructure, factors, rhs: jax.Array) -> jax.Array:
@@ -273,6 +293,20 @@ def _tree_solve(struct: TreeStructure, factors, rhs: jax.Array) -> jax.Array:
             b = rhs[g.rows] - jnp.einsum("brsk,brsk->br", off, known[g.known])
             solved.append(jnp.einsum("bij,bj->bi", inv, b).reshape(-1, 3))
     return jnp.concatenate(solved[1:])[struct.order].reshape(-1)
+
+
+def tree_solve_transposed(topology: Topology, struct: TreeStructure, factors, b: jax.Array) -> jax.Array:
+    """``λ`` `(m,)` with ``Φ_qᵀ λ = b`` (`b` `(n,)`; `factors` from `tree_factor`), by block
+    backward substitution from the leaves to the base: each body's ``D_bᵀ λ_b`` equals `b` on
+    its owned slots less what the rows of deeper bodies already put there."""
+    slots = row_slots(topology)
+    acc = jnp.concatenate([b.reshape(-1, 3), jnp.zeros((1, 3), b.dtype)])  # + the zero slot
+    lam = jnp.zeros(topology.n_constraints, b.dtype)
+    for g, (off, inv) in reversed(list(zip(struct.groups, factors, strict=True))):
+        lb = jnp.einsum("bji,bj->bi", inv, acc[g.slots].reshape(len(g.rows), -1))
+        lam = lam.at[g.rows].set(lb)
+        acc = acc.at[slots[g.rows]].add(-off * lb[..., None, None])
+    return lam
 
 
 # ---------------------------------------------------------------------- dense linear algebra
@@ -373,7 +407,7 @@ def linear_solver(model: Model, motion: Motion, method: str):
 
         def factor(q, t):
             values, grads = local_jacobian(model, motion, q, t)
-            factors, pivot = _tree_factor(model, struct, grads)
+            factors, pivot = tree_factor(model, struct, grads)
             return values, Factorization(grads, factors, pivot)
 
         def solve(fac, b):
