@@ -6,6 +6,7 @@ import argparse
 import os
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -111,8 +112,13 @@ def _model(args: argparse.Namespace) -> int:
     return 0 if ok else 1
 
 
-def _progress(start: float):
+def _progress(start: float, first=None):
+    """Print each stage's start time; call `first` as the first stage starts."""
+    pending = [first] if first else []
+
     def report(stage: str) -> None:
+        if pending:
+            pending.pop()()
         print(f"  [{time.perf_counter() - start:6.1f} s] {stage.replace('_', ' ')}", file=sys.stderr, flush=True)
 
     return report
@@ -187,13 +193,15 @@ def _analyze(args: argparse.Namespace) -> int:
     from gaitjax.io import read_forces, read_markers
     from gaitjax.landmarks import guess_marker_map, load_marker_map
     from gaitjax.pipeline import analyze_trial
+    from gaitjax.programs import wait_for_builds
     from gaitjax.report import preload_plotting, write_outputs
 
     example = args.example or (None if args.markers else "walking")
     if example == "isb-running":
         return _analyze_isb(args)
     start = time.perf_counter()
-    preload_plotting()
+    # matplotlib's import once the programs are loaded (~1 s; or while they still compile)
+    plotting = partial(preload_plotting, after=partial(wait_for_builds, timeout=1.5))
     try:
         if example == "walking":
             from gaitjax.examples import walking_example
@@ -234,7 +242,7 @@ def _analyze(args: argparse.Namespace) -> int:
             cutoff=args.cutoff,
             hip_centre=args.hip_centre,
             hip_trial=hip_trial,
-            progress=_progress(start),
+            progress=_progress(start, first=plotting),  # the programs are being built by then
         )
         for note in result.subject["marker_map_notes"]:
             print(f"marker map: {note}")

@@ -41,7 +41,7 @@ import os
 import platform
 import threading
 import warnings
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor, wait
 from pathlib import Path
 from typing import Callable
 
@@ -90,17 +90,13 @@ _warned: set[str] = set()
 _builders: ThreadPoolExecutor | None = None
 
 
-def wait_for_builds() -> None:
+def wait_for_builds(timeout: float | None = None) -> bool:
     """Wait for the programs still loading or compiling in the background (`FrameProgram.prepare`),
-    so that each compiled one has reached the program cache. A build that failed is left to the
-    call that needs it, which builds it again and raises there."""
-    for program in FrameProgram.instances:
-        for build in list(program.executables.values()):
-            if isinstance(build, Future):
-                try:
-                    build.result()
-                except Exception:  # noqa: BLE001
-                    pass
+    so that each compiled one has reached the program cache; at most `timeout` seconds if given.
+    A build that failed is left to the call that needs it, which builds it again and raises there.
+    **Returns:** whether none is still building."""
+    builds = [b for p in FrameProgram.instances for b in list(p.executables.values()) if isinstance(b, Future)]
+    return not wait(builds, timeout).not_done
 
 
 def _count(what: str) -> None:

@@ -38,6 +38,7 @@ import csv
 import gc
 import os
 import threading
+from collections.abc import Callable
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -264,12 +265,16 @@ def _plot_fit(fit, png: str) -> None:
     _save(fig, png)
 
 
-def preload_plotting() -> threading.Thread:
+def preload_plotting(after: Callable[[], object] | None = None) -> threading.Thread:
     """Import matplotlib's figure and Agg modules in a background thread, so that the import
     (a third of a second) overlaps the analysis, whose compiled programs run outside the GIL,
-    instead of delaying the plots. Importing them again later waits for this import."""
+    instead of delaying the plots; first call `after` there (e.g. wait a moment for the programs
+    to load: the import's Python code would otherwise hold the GIL they need). Importing them
+    again later waits for this import."""
 
     def load():
+        if after is not None:
+            after()
         import matplotlib.backends.backend_agg  # noqa: F401
         import matplotlib.figure  # noqa: F401
 
