@@ -94,7 +94,16 @@ def local_client(workers: int):
         from distributed import Client, LocalCluster
     except ImportError:
         raise ImportError("gaitjax batch --workers needs Dask: pip install 'gaitjax[distributed]'") from None
-    dask.config.set({"distributed.scheduler.allowed-failures": 1})
+    # Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which turns off glibc's
+    # adaptive thresholds: every large buffer is mapped afresh and its pages faulted in again,
+    # and a trial runs 1.3× slower (filter 2×, ID 1.4×). Unset, the workers inherit this
+    # process's environment (a threshold the user set still applies).
+    dask.config.set(
+        {
+            "distributed.scheduler.allowed-failures": 1,
+            "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+        }
+    )
     cluster = LocalCluster(
         n_workers=workers,
         threads_per_worker=1,
