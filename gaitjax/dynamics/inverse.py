@@ -32,7 +32,7 @@ autodiff, ``Φ_q`` by `jacfwd`, least squares, and the expanded system of
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from functools import lru_cache, partial
+from functools import cached_property, lru_cache, partial
 from typing import Mapping, NamedTuple
 
 import jax
@@ -125,8 +125,7 @@ class InverseDynamics:
 
     def columns(self) -> dict[str, np.ndarray]:
         """Every reported number as named `(T,)` columns (keys as in `labels`)."""
-        data = self._data()
-        return {key: data[:, i] for i, (key, _) in enumerate(self.labels())}
+        return {key: self._table[:, i] for i, (key, _) in enumerate(self.labels())}
 
     def column(self, key: str) -> np.ndarray:
         """One named column; a bare driver name means ``moment/<driver>``."""
@@ -137,9 +136,11 @@ class InverseDynamics:
                 f"no column {key!r}; drivers: {list(self.topology.driver_names)}; "
                 "other keys look like 'reaction_force/<joint>/x'"
             )
-        return self._data()[:, i]
+        return self._table[:, i]
 
-    def _data(self) -> np.ndarray:
+    @cached_property
+    def _table(self) -> np.ndarray:
+        """`(T, columns)`: every column, made once (plots and tables ask for hundreds)."""
         T = self.t.shape[0]
         return np.concatenate(
             [

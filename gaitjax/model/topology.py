@@ -13,7 +13,7 @@ jitted function. The numbers that describe a particular subject (lengths, angles
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from functools import cached_property
 
 import numpy as np
@@ -124,6 +124,15 @@ class Topology:
     segments: tuple[tuple[int, int], ...]  # two-point segments whose lengths are parameters
     angle_pairs: tuple[tuple[int, int, int, int], ...]  # expression pairs of constant angles
     dot_rows: tuple[DotRow, ...]
+
+    def __hash__(self) -> int:
+        return self._hash
+
+    @cached_property
+    def _hash(self) -> int:
+        """The fields' hash, made once: it walks every body, joint, driver and row, and a
+        topology keys the caches of every stage (and JAX's, as static data)."""
+        return hash(tuple(getattr(self, f.name) for f in fields(self)))
 
     # ----------------------------------------------------------------- sizes and names
     @property
