@@ -448,12 +448,72 @@ def _trial_seconds(out: Path) -> dict:
     return Stats.of(seconds).asdict()
 
 
+def stage_frame_profile(frames: int = 1024, repeats: int = 5) -> dict:
+    """Where a frame of the consistency program goes: each piece of `solve_frame` compiled on
+    its own and run like the program (vmapped, chunks of `CHUNK` frames) on the synthetic
+    trial's consistent poses, and the Newton iterations the trial's frames took."""
+    import jax
+
+    import gaitjax
+    from gaitjax.kinematics import driver_conditioning, driver_histories, gamma, local_jacobian, nu, phi
+    from gaitjax.kinematics.solve import linear_solver
+    from gaitjax.programs import CHUNK
+
+    tree, _, t, points, _, _ = _synthetic_trial(frames)
+    model = gaitjax.calibrate(tree.topology, points, t)
+    sol = gaitjax.consistent_kinematics(model, points, t)
+    theta = driver_histories(model, np.asarray(sol.q))
+    rate = np.gradient(theta, t, axis=0)
+    args = (np.asarray(sol.q), np.asarray(sol.qd), theta, rate, np.asarray(t))
+
+    def motion(th, thd, s0):  # the program's Taylor polynomial of the drivers' spline
+        return lambda s: th + (s - s0) * thd
+
+    def factorization(q, th, thd, s0):
+        return linear_solver(model, motion(th, thd, s0), "tree")[0](q, s0)
+
+    pieces = {
+        "Φ": lambda q, qd, th, thd, s0: phi(model, motion(th, thd, s0), q, s0),
+        "Φ and its nonzero gradients (local_jacobian)": lambda q, qd, th, thd, s0: local_jacobian(
+            model, motion(th, thd, s0), q, s0
+        ),
+        "factorization: gradients + block inverses": lambda q, qd, th, thd, s0: factorization(q, th, thd, s0)[1],
+        "ν": lambda q, qd, th, thd, s0: nu(model, motion(th, thd, s0), q, s0),
+        "γ": lambda q, qd, th, thd, s0: gamma(model, motion(th, thd, s0), q, qd, s0),
+        "driver conditioning": lambda q, qd, th, thd, s0: driver_conditioning(model, q),
+    }
+
+    def per_frame(fn, inputs) -> float:
+        run = jax.jit(jax.vmap(fn))
+        chunks = [tuple(a[i : i + CHUNK] for a in inputs) for i in range(0, frames - CHUNK + 1, CHUNK)]
+        jax.block_until_ready(run(*chunks[0]))
+        return repeat(lambda: [jax.block_until_ready(run(*c)) for c in chunks], repeats).median / (len(chunks) * CHUNK)
+
+    out = {name: per_frame(fn, args) for name, fn in pieces.items()}
+    factors = jax.jit(jax.vmap(lambda q, th, thd, s0: factorization(q, th, thd, s0)[1]))
+    solve = linear_solver(model, motion(theta[0], rate[0], t[0]), "tree")[1]
+    fac = factors(args[0][:CHUNK], theta[:CHUNK], rate[:CHUNK], args[4][:CHUNK])
+    run = jax.jit(jax.vmap(solve))
+    jax.block_until_ready(run(fac, args[1][:CHUNK]))
+    calls = repeat(lambda: [jax.block_until_ready(run(fac, args[1][:CHUNK])) for _ in range(frames // CHUNK)], repeats)
+    out["forward substitution (one right-hand side)"] = calls.median / frames
+    iterations = np.asarray(sol.iterations)
+    return {
+        "frames": frames,
+        "chunk": CHUNK,
+        "us_per_frame": {k: v * 1e6 for k, v in out.items()},
+        "iterations": {str(k): int(n) for k, n in zip(*np.unique(iterations, return_counts=True), strict=True)},
+        "mean_iterations": float(iterations.mean()),
+    }
+
+
 STAGES = {
     "gaitjax": stage_gaitjax,
     "opensim": stage_opensim,
     "bundled-trial": stage_bundled_trial,
     "startup": stage_startup,
     "cohort": stage_cohort,
+    "frame-profile": stage_frame_profile,
 }
 
 
@@ -604,6 +664,9 @@ def run(
     say("a cohort of 24 walking trials: analyze processes, batch, batch on 1 and 2 Dask workers ...")
     results["cohort"] = run_child("cohort", timeout=3600)
     say(f"  {results['cohort']['status']}")
+    say("where a consistency frame goes ...")
+    results["frame_profile"] = run_child("frame-profile")
+    say(f"  {results['frame_profile']['status']}")
     say("bundled trial through the whole-body pipeline ...")
     results["bundled_trial"] = run_child("bundled-trial")
     say(f"  {results['bundled_trial']['status']}")
@@ -643,6 +706,48 @@ def _startup_line(s: dict) -> str:
         f"({s['second_run']['min']:.2f}–{s['second_run']['max']:.2f}); in one process "
         f"{s['in_process']['median']:.2f} s; peak {s['peak_rss_mb']:,.0f} MB"
     )
+
+
+def _frame_profile_lines(fp: dict, runs: list[dict]) -> list[str]:
+    """The "Inside a consistency frame" section: the pieces, and the frame they add up to."""
+    lines = ["", "## Inside a consistency frame", ""]
+    if fp.get("status") != "ok":
+        return lines + [f"{fp['status']}."]
+    us, n = fp["us_per_frame"], fp["mean_iterations"]
+    factor, sub = us["factorization: gradients + block inverses"], us["forward substitution (one right-hand side)"]
+    counts = {
+        "factorization: gradients + block inverses": n + 1,
+        "forward substitution (one right-hand side)": n + 2,
+        "Φ": 2,
+    }
+    total = sum(v * counts.get(k, 1) for k, v in us.items() if k != "Φ and its nonzero gradients (local_jacobian)")
+    measured = [r["consistency"]["run"]["median"] / r["frames"] * 1e6 for r in runs if r["flags"] == "default"]
+    histogram = ", ".join(f"{k}: {v}" for k, v in fp["iterations"].items())
+    lines += [
+        f"Each piece of `solve_frame` compiled on its own and run as the program runs it (vmapped, chunks of "
+        f"{fp['chunk']} frames; {fp['frames']:,} frames of the synthetic trial, default flags). The trial's "
+        f"frames took {n:.2f} Newton iterations on average ({histogram} "
+        "frames); a frame factors ``Φ_q`` once per iteration and once more at the solution (the "
+        "check that stops the loop, and the factorization ``q̇`` and ``q̈`` use), and runs one "
+        "substitution per iteration and two more:",
+        "",
+        "| piece | µs/frame | times per frame | µs/frame in all |",
+        "|---|---:|---:|---:|",
+    ]
+    for k, v in us.items():
+        if k == "Φ and its nonzero gradients (local_jacobian)":
+            lines.append(f"| {k} (part of the factorization) | {v:.1f} | | |")
+        else:
+            c = counts.get(k, 1)
+            lines.append(f"| {k} | {v:.1f} | {c:.2f} | {v * c:.0f} |")
+    lines += [
+        f"| **sum** | | | **{total:.0f}** |",
+        "",
+        f"The sum against the whole program's {', '.join(f'{m:.0f}' for m in measured)} µs/frame (table above): "
+        f"the factorizations are {factor * (n + 1) / total:.0%} of it, the substitutions "
+        f"{sub * (n + 2) / total:.0%}.",
+    ]
+    return lines
 
 
 def markdown(res: dict) -> str:
@@ -771,6 +876,7 @@ def markdown(res: dict) -> str:
                 f"{s['run']['median']:.3f} | {s['program']['hlo_chars']:,} | "
                 f"{s['program']['flops_per_frame'] / 1e3:.0f} |"
             )
+    lines += _frame_profile_lines(res.get("frame_profile", {"status": "not run"}), ok)
     co = res.get("cohort", {"status": "not run"})
     lines += ["", "## A cohort", ""]
     if co.get("status") == "ok":
@@ -779,13 +885,18 @@ def markdown(res: dict) -> str:
             f"{co['trials']} copies of the walking trial (151 frames, each with its own noise; {co['ok']} analysed "
             "by batch), every table and plot written, program cache warm:",
             "",
-            "| how | wall s | trials per minute |",
-            "|---|---:|---:|",
+            "| how | wall s | trials per minute | ÷ processes |",
+            "|---|---:|---:|---:|",
             f"| one `gaitjax analyze` process per trial (median {co['per_process_s']['median']:.2f} s each) | "
-            f"{co['sequential_processes_s']:.1f} | {per['sequential_processes']:.0f} |",
-            f"| `gaitjax batch`, one process | {co['batch_s']:.1f} | {per['batch']:.0f} |",
-            f"| `gaitjax batch --workers 1` | {co['batch_1_worker_s']:.1f} | {per['batch_1_worker']:.0f} |",
-            f"| `gaitjax batch --workers 2` | {co['batch_2_workers_s']:.1f} | {per['batch_2_workers']:.0f} |",
+            f"{co['sequential_processes_s']:.1f} | {per['sequential_processes']:.0f} | 1.0× |",
+            *(
+                f"| {how} | {co[key + '_s']:.1f} | {per[key]:.0f} | {per[key] / per['sequential_processes']:.1f}× |"
+                for how, key in (
+                    ("`gaitjax batch`, one process", "batch"),
+                    ("`gaitjax batch --workers 1`", "batch_1_worker"),
+                    ("`gaitjax batch --workers 2`", "batch_2_workers"),
+                )
+            ),
             "",
             f"Inside a worker a trial takes {co['in_worker_s']['median']:.2f} s (median; reading, analysis, "
             "tables and plots); the rest of a batch's wall time is starting the cluster and its workers "
