@@ -32,18 +32,6 @@ def pytest_configure(config):
     jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
 
 
-#: The files that take minutes when nothing is compiled yet (their longest tests, on a cold cache:
-#: the fits about 4 min, the notebooks 3.7, the program-cache processes 1.8, the Dask cohort 1),
-#: first: pytest-xdist (``--dist loadfile``) hands whole files to its workers in collection
-#: order, and one of them started last would run alone at the end.
-LONGEST_FIRST = ("test_fitting.py", "test_notebooks.py", "test_programs.py", "test_batch.py")
-
-
-def pytest_collection_modifyitems(config, items):
-    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: each file keeps its order
-
-
 def _mappings() -> int:
     """Memory mappings of this process (Linux; 0 elsewhere)."""
     try:
