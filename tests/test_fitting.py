@@ -136,6 +136,35 @@ def test_dynamic_gradient_of_kinematic_constants_needs_stated_bases(pendulum_tri
         fitting.fit_problem(tree.model, [trial], inertia=inertia, free=("lengths",))
 
 
+def test_a_fit_of_another_trial_of_the_same_shapes_compiles_nothing(pendulum_trial):
+    """The optimizer step and the objective take the problem as an argument: fitting another
+    trial (other motion, noise and loads, the same frame count) with the same optimizer runs
+    the programs of the first fit, and the fit still works (the objective falls)."""
+    tree, trial, inertia = pendulum_trial
+    t = np.asarray(trial.t)
+    X = exact_trial(tree, smooth_motion(tree, amplitude=0.5, seed=8), t)
+    force = np.tile([0.0, 40.0, -3.0], (len(t), 1))
+    loads = make_loads(tree.topology, {"push": Load("link2", force=force, point=np.asarray(X[:, 2]))})
+    other = fitting.make_trial(tree.topology, as_data(tree, X, noise=0.003, seed=9), t, loads)
+    optimizer = optax.adam(0.05)
+    fitting.fit(fitting.fit_problem(tree.model, [trial], inertia=inertia, free=INERTIAL), optimizer=optimizer, steps=3)
+    compiles = []
+
+    def listen(event, duration, **kwargs):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiles.append(event)
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        report = fitting.fit(
+            fitting.fit_problem(tree.model, [other], inertia=inertia, free=INERTIAL), optimizer=optimizer, steps=3
+        )
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert compiles == []
+    assert report.history[-1] < report.history[0]
+
+
 def test_two_trials_add_up(pendulum_trial):
     """Trials pool their frames: one trial given twice has the objective of the trial once."""
     tree, trial, inertia = pendulum_trial

@@ -16,6 +16,7 @@ print(report.summary()); model, inertia = problem.apply(report.params)
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -102,6 +103,30 @@ def _floats(terms) -> dict[str, float]:
     return {k: float(v) for k, v in terms.items()}
 
 
+def _to_z(problem: FitProblem, p: Parameters) -> Parameters:
+    """The optimizer's scaled units ``z = (p − p_ref) / s``."""
+    return p.map(lambda _, v, r, s: (v - r) / s, problem.reference, problem.scales)
+
+
+def _to_p(problem: FitProblem, z: Parameters) -> Parameters:
+    return z.map(lambda _, v, r, s: r + s * v, problem.reference, problem.scales)
+
+
+@partial(jax.jit, static_argnames="optimizer")
+def _step(problem: FitProblem, bounds: Bounds, z, state, value, grad_p, *, optimizer):
+    """One optimizer step in scaled units, projected into `bounds`: ``(z, state, moved)``.
+    Compiled once per optimizer and problem structure: the problem and the bounds are arguments,
+    not constants, so a fit of another subject or trial of the same shapes reuses the program
+    (and JAX's persistent cache can serve it to another process)."""
+    grad = grad_p.map(lambda _, g, s: g * s, problem.scales)  # ∂J/∂z
+    kwargs = {}
+    if isinstance(optimizer, optax.GradientTransformationExtraArgs):
+        kwargs = dict(value=value, grad=grad, value_fn=lambda zz: objective_terms(problem, _to_p(problem, zz))[0])
+    delta, state = optimizer.update(grad, state, z, **kwargs)
+    p, moved = bounds.project(_to_p(problem, optax.apply_updates(z, delta)))
+    return _to_z(problem, p), state, moved
+
+
 def fit(
     problem: FitProblem,
     params0: Parameters | None = None,
@@ -139,27 +164,8 @@ def fit(
         raise ValueError(f"diverge must be > 1, got {diverge}")
     start, moved = bounds.project(params0)
     optimizer = default_optimizer(steps) if optimizer is None else optimizer
-    ref, scale = problem.reference, problem.scales
-
-    def to_z(p):
-        return p.map(lambda _, v, r, s: (v - r) / s, ref, scale)
-
-    def to_p(z):
-        return z.map(lambda _, v, r, s: r + s * v, ref, scale)
-
-    extra = isinstance(optimizer, optax.GradientTransformationExtraArgs)
-
-    @jax.jit
-    def update(z, state, value, grad_p):
-        grad = grad_p.map(lambda _, g, s: g * s, scale)  # ∂J/∂z
-        kwargs = {}
-        if extra:
-            kwargs = dict(value=value, grad=grad, value_fn=lambda zz: objective_terms(problem, to_p(zz))[0])
-        delta, state = optimizer.update(grad, state, z, **kwargs)
-        p, moved = bounds.project(to_p(optax.apply_updates(z, delta)))
-        return to_z(p), state, moved
-
-    z = to_z(start)
+    update = partial(_step, optimizer=optimizer)
+    z = _to_z(problem, start)
     state = optimizer.init(z)
     (value, (terms0, phi0)), grad = objective_and_gradient(problem, start)
     if not float(phi0) <= problem.tol:
@@ -174,9 +180,9 @@ def fit(
     best = (float(value), start, terms0)
     status, message, calm = "max_steps", f"stopped after {steps} steps", 0
     for _ in range(steps):
-        z, state, n = update(z, state, value, grad)
+        z, state, n = update(problem, bounds, z, state, value, grad)
         projected.append(int(n))
-        (value, (terms, phi)), grad = objective_and_gradient(problem, to_p(z))
+        (value, (terms, phi)), grad = objective_and_gradient(problem, _to_p(problem, z))
         v = float(value)
         history.append(v)
         if not float(phi) <= problem.tol:
@@ -198,7 +204,7 @@ def fit(
             )
             break
         if v < best[0]:
-            best = (v, to_p(z), terms)
+            best = (v, _to_p(problem, z), terms)
         calm = calm + 1 if abs(history[-2] - v) <= rtol * abs(v) else 0
         if calm >= patience:
             status, message = "converged", f"relative change below {rtol:g} for {patience} steps"
