@@ -62,18 +62,18 @@ def test_block_pivots_are_those_of_the_scaled_block():
     (× 1000) has the same pivots; inverses are exact."""
     for delta in (1e-1, 1e-6, 0.0):
         D = jnp.array([[[1.0, 0, 0], [1.0, delta, 0], [0, 0, 1.0]]]) * jnp.array([1.0, 1e4, 1e-3])[:, None]
-        inv, piv = block_inverses([D], [np.zeros((1, 3), bool)], jnp.ones(()))
-        assert float(piv[0][0]) == pytest.approx(delta, abs=1e-18)
+        inv, piv = block_inverses(D, np.zeros((1, 3), bool), jnp.ones(()))
+        assert float(piv[0]) == pytest.approx(delta, abs=1e-18)
         if delta:
-            np.testing.assert_allclose(inv[0][0] @ D[0], np.eye(3), atol=1e-14 / delta)  # κ ε, κ ≈ 1/δ
+            np.testing.assert_allclose(inv[0] @ D[0], np.eye(3), atol=1e-14 / delta)  # κ ε, κ ≈ 1/δ
     rng = np.random.default_rng(0)
     A = jnp.asarray(rng.standard_normal((4, 6, 6)))
     points = np.array([[True] * 3 + [False] * 3] * 4)
-    inv_m, piv_m = block_inverses([A], [points], jnp.asarray(0.4))
+    inv_m, piv_m = block_inverses(A, points, jnp.asarray(0.4))
     A_mm = A * jnp.where(points, 1e-3, 1.0)[:, None, :] * 1e3  # rows of m² → mm², point columns m → mm
-    inv_mm, piv_mm = block_inverses([A_mm], [points], jnp.asarray(400.0))
-    np.testing.assert_allclose(piv_mm[0], piv_m[0], rtol=1e-12)
-    np.testing.assert_allclose(np.einsum("bij,bjk->bik", inv_m[0], A), np.broadcast_to(np.eye(6), A.shape), atol=1e-9)
+    inv_mm, piv_mm = block_inverses(A_mm, points, jnp.asarray(400.0))
+    np.testing.assert_allclose(piv_mm, piv_m, rtol=1e-12)
+    np.testing.assert_allclose(np.einsum("bij,bjk->bik", inv_m, A), np.broadcast_to(np.eye(6), A.shape), atol=1e-9)
 
 
 def toggle_four_bar():

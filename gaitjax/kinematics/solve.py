@@ -226,28 +226,20 @@ def cholesky_solve(L: jax.Array, b: jax.Array) -> jax.Array:
     return lax.fori_loop(0, k, backward, jnp.zeros_like(b))
 
 
-def block_inverses(blocks: list[jax.Array], points: list[np.ndarray], length: jax.Array):
-    """Inverses of batches of square blocks ``D`` `(nb, k, k)` (one `small_inverse` per size
-    ``k``) and each block's smallest relative pivot `(nb,)`.
+def block_inverses(D: jax.Array, points: np.ndarray, length: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Inverses of a batch of square blocks ``D`` `(nb, k, k)` by one `small_inverse`, and each
+    block's smallest relative pivot `(nb,)`.
 
     Each block is inverted as ``D̃ = diag(1/r) D diag(c)``: ``c = ℓ`` (`length`) on the point
     columns (`points` `(nb, k)` bool) and 1 on the unit-vector ones, ``r`` each row's largest
     entry of ``D diag(c)``. ``D̃`` is the same in any unit of length, its rows have unit size,
-    and its pivots are ~1 at a regular pose (0 at a singular one); ``D⁻¹ = diag(c) D̃⁻¹ diag(1/r)``.
-    **Returns:** ``(inverses, pivots)``, lists like `blocks`."""
-    inverses, pivots = [None] * len(blocks), [None] * len(blocks)
-    for size in sorted({D.shape[-1] for D in blocks}):
-        same = [i for i, D in enumerate(blocks) if D.shape[-1] == size]
-        c = jnp.where(np.concatenate([points[i] for i in same]), length, 1.0)  # (N, k)
-        D = jnp.concatenate([blocks[i] for i in same]) * c[:, None, :]
-        r = jnp.max(jnp.abs(D), axis=-1)
-        r = jnp.where(r > 0, r, 1.0)
-        inv, piv = small_inverse(D / r[..., None])
-        inv = c[:, :, None] * inv / r[:, None, :]
-        splits = np.cumsum([blocks[i].shape[0] for i in same])[:-1]
-        for i, part, p in zip(same, jnp.split(inv, splits), jnp.split(piv, splits), strict=True):
-            inverses[i], pivots[i] = part, p
-    return inverses, pivots
+    and its pivots are ~1 at a regular pose (0 at a singular one); ``D⁻¹ = diag(c) D̃⁻¹ diag(1/r)``."""
+    c = jnp.where(points, length, 1.0)  # (nb, k)
+    D = D * c[:, None, :]
+    r = jnp.max(jnp.abs(D), axis=-1)
+    r = jnp.where(r > 0, r, 1.0)
+    inv, piv = small_inverse(D / r[..., None])
+    return c[:, :, None] * inv / r[:, None, :], piv
 
 
 def tree_factor(model: Model, struct: TreeStructure, grads: jax.Array):
@@ -263,16 +255,14 @@ def tree_factor(model: Model, struct: TreeStructure, grads: jax.Array):
     def joined(field, idx):
         return np.concatenate([getattr(groups[i], field) for i in idx])
 
-    off, blocks = [], []
+    factors, length = [None] * len(groups), length_scale(model)
+    pivot = jnp.ones(len(model.topology.bodies), grads.dtype)
     for idx in members:
         own = joined("own", idx)
         G = grads[joined("rows", idx)]  # (nb, 3C, S, 3)
-        blocks.append(jnp.einsum("brsk,brsc->brck", G, own).reshape(G.shape[0], G.shape[1], -1))
-        off.append(G * (own.sum(-1) == 0)[..., None])
-    inverses, pivots = block_inverses(blocks, [joined("points", idx) for idx in members], length_scale(model))
-    factors = [None] * len(groups)
-    pivot = jnp.ones(len(model.topology.bodies), grads.dtype)
-    for idx, o, inv, p in zip(members, off, inverses, pivots, strict=True):
+        D = jnp.einsum("brsk,brsc->brck", G, own).reshape(G.shape[0], G.shape[1], -1)
+        o = G * (own.sum(-1) == 0)[..., None]
+        inv, p = block_inverses(D, joined("points", idx), length)
         pivot = pivot.at[joined("bodies", idx)].set(p)
         splits = np.cumsum([groups[i].rows.shape[0] for i in idx])[:-1]
         for i, o_i, inv_i in zip(idx, jnp.split(o, splits), jnp.split(inv, splits), strict=True):
