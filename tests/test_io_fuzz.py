@@ -1,4 +1,4 @@
-"""Generated bad input for every file reader (issue 16, item 6): truncated bundled files, random
+"""Generated bad input for every file reader: truncated bundled files, random
 bytes, mangled headers, NaN, infinite and absurd values, swapped or missing columns, empty files.
 
 Each case must end in the reader's own error — `DataFileError` (or a subclass) for `gaitjax.io`,

@@ -1,5 +1,5 @@
 """Marker-map fallbacks, `plane` and `medial` points, and the subject measurements of a C3D's
-PROCESSING group (issue 15, items 2–3): each against geometry computed here, and each error
+PROCESSING group: each against geometry computed here, and each error
 naming the file, the point, the markers and the frames."""
 
 from importlib import resources

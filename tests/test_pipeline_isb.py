@@ -1,4 +1,4 @@
-"""The sagittal ISB example end to end (issue 6, first slice).
+"""The sagittal ISB example end to end.
 
 Van den Bogert's simulated running sampled like a lab: markers at 100 Hz with 1 mm of white
 noise (seed 0), the plate at 1000 Hz (every 10th of the 10 kHz samples). Truth: the data's
@@ -9,7 +9,7 @@ filtered at the same cut-off; it is checked exact on the noise-free 10 kHz data 
 Found at the residual-analysis cut-off (11.42 Hz), RMS over stance (N·m), hip / knee / ankle:
 consistent (mass-orthogonal) 6.30 / 3.83 / 7.81; the paper's drivers' splines 7.24 / 4.06 /
 7.82; non-consistent 6.35 / 3.85 / 7.88; consistent positions with spline derivatives 7.31 /
-4.12 / 7.82; the classic Newton–Euler 9.04 / 3.64 / 8.05. The issue's 14 / 7.5 / 6 is met at
+4.12 / 7.82; the classic Newton–Euler 9.04 / 3.64 / 8.05. The targets 14 / 7.5 / 6 are met at
 the hip and knee; the ankle's 6 is below the filter's own floor at that cut-off (7.21), and is
 met at 15 Hz (see test docstrings).
 """
@@ -27,7 +27,7 @@ from gaitjax.pipeline import VARIANTS, analyze_sagittal
 from gaitjax.pipeline.ground import plate_wrench
 from gaitjax.signal import butterworth_lowpass, resample
 
-ISSUE_RMS = {"hip": 14.0, "knee": 7.5, "ankle": 6.0}  # the issue's classic Newton–Euler, N·m
+TARGET_RMS = {"hip": 14.0, "knee": 7.5, "ankle": 6.0}  # stance RMS error a good method reaches here, N·m
 JOINTS = ("hip", "knee", "ankle")
 
 
@@ -109,14 +109,14 @@ def test_pipeline_stages(lab):
 
 
 def test_isb_moments_against_truth_and_classic(lab):
-    """Ours against the truth, the issue's numbers and a classic Newton–Euler at the same cut-off.
+    """Ours against the truth, the target errors and a classic Newton–Euler at the same cut-off.
 
-    Asserted: hip and knee within the issue's 14 and 7.5 N·m for every variant; the consistent
+    Asserted: hip and knee within the targets 14 and 7.5 N·m for every variant; the consistent
     variant no worse than the non-consistent one at every joint (6.30 / 3.83 / 7.81 vs 6.35 /
     3.85 / 7.88), no worse than the classic method at the hip and ankle, and within 10% of it at
     the knee (3.83 vs 3.64 N·m: the classic method's central differences of central differences
     smooth more than the paper's cubic-spline derivatives; with spline derivatives the classic
-    knee is 4.49 N·m over 10 seeds, with central differences 3.91). Not reached: the issue's
+    knee is 4.49 N·m over 10 seeds, with central differences 3.91). Not reached: the target's
     6 N·m at the ankle — at this cut-off the classic method itself gives 8.05 N·m, ours 7.81, and
     the filter alone 7.21 (asserted: no method that filters the force at 11.4 Hz reaches 6; see
     the next test for 15 Hz). The paper's driver-spline derivatives are worse at hip and knee
@@ -132,23 +132,23 @@ def test_isb_moments_against_truth_and_classic(lab):
     print({**rms, "classic": classic})
     for v in VARIANTS:
         for j in ("hip", "knee"):
-            assert rms[v][j] <= ISSUE_RMS[j], (v, j, rms[v][j])
+            assert rms[v][j] <= TARGET_RMS[j], (v, j, rms[v][j])
     ours = rms["mass_orthogonal"]
     for j in JOINTS:
         assert ours[j] <= rms["nonconsistent"][j], (j, ours[j], rms["nonconsistent"][j])
     assert ours["hip"] <= classic["hip"] and ours["ankle"] <= classic["ankle"], (ours, classic)
     assert ours["knee"] <= 1.10 * classic["knee"], (ours, classic)
     # The ankle's floor at this cut-off: the true moment filtered alone (at 10 kHz) is 7.21 N·m
-    # RMS from itself over stance, more than the issue's 6; ours is within 10% of that floor.
+    # RMS from itself over stance, more than the target's 6; ours is within 10% of that floor.
     floor = butterworth_lowpass(data.moments[:, 2], 1e4, result.cutoff)[::100]
     floor_rms = float(np.sqrt(np.mean((floor - truth[:, 2])[stance] ** 2)))
-    assert ISSUE_RMS["ankle"] < floor_rms <= ours["ankle"] <= 1.10 * floor_rms, (floor_rms, ours["ankle"])
+    assert TARGET_RMS["ankle"] < floor_rms <= ours["ankle"] <= 1.10 * floor_rms, (floor_rms, ours["ankle"])
 
 
-def test_issue_numbers_at_a_cut_off_that_allows_them(lab):
+def test_target_errors_at_a_cut_off_that_allows_them(lab):
     """At 15 Hz (residual analysis' 11.4 Hz / 0.75, the ratio of its choice to the
     error-minimising cut-off, `gaitjax.signal.residual`) the ankle's filter floor is 5.2 N·m and
-    every one of the issue's numbers is met: hip, knee, ankle 5.80 / 2.42 / 5.59 N·m against
+    every target is met: hip, knee, ankle 5.80 / 2.42 / 5.59 N·m against
     14 / 7.5 / 6; non-consistent 5.82 / 2.43 / 5.65; the classic method 8.44 / 2.37 / 6.05."""
     data, points, t, forces, _, stance = lab
     result = analyze_sagittal(points, t, forces, data.t[::10], segments=SEGMENTS, cutoff=15.0)
@@ -157,7 +157,7 @@ def test_issue_numbers_at_a_cut_off_that_allows_them(lab):
     f, m = plate_wrench(forces)
     classic = _rms(classic_newton_euler(points, t, f, m[:, 2], 100.0, 15.0, data.t[::10], 1000.0), truth, stance)
     for j in JOINTS:
-        assert ours[j] <= ISSUE_RMS[j] and ours[j] <= nonconsistent[j], (j, ours, nonconsistent)
+        assert ours[j] <= TARGET_RMS[j] and ours[j] <= nonconsistent[j], (j, ours, nonconsistent)
     assert ours["hip"] <= classic["hip"] and ours["ankle"] <= classic["ankle"], (ours, classic)
     assert ours["knee"] <= 1.05 * classic["knee"], (ours, classic)
 

@@ -1,4 +1,4 @@
-"""The lower-body model through the pipeline (issue 15, items 1–3).
+"""The lower-body model through the pipeline.
 
 - The bundled walking trial through the lower-body and the whole-body models with the same map,
   static trial and cut-off: the legs are leaves of both trees, so every leg moment agrees.

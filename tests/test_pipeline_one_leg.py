@@ -1,4 +1,4 @@
-"""One-leg 2D trials through the CLI (issue 15, item 4): a TRC of one leg's markers (z = 0) and an
+"""One-leg 2D trials through the CLI: a TRC of one leg's markers (z = 0) and an
 OpenSim `.mot` with its ExternalLoads `.xml`, both written here from the bundled ISB running data,
 through `gaitjax analyze --model sagittal --side r`, give the moments `analyze_sagittal` gives on
 the same data; a plate away from the one foot given is refused, naming the file, the plate, the

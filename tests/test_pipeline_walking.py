@@ -1,5 +1,5 @@
 """The main job end to end: `gaitjax analyze --example walking` (OpenSim subject01 walk1
-through the 33-body model), run once, its files and the issue's checks.
+through the 33-body model), run once, its files and the checks the README states.
 
 Independent truth here is anatomical and physical: the static trial's epicondyle and
 malleolus markers (joint centres and segment lengths), the plates' own contact intervals, and
@@ -48,7 +48,7 @@ def walking(tmp_path_factory):
 
 
 def test_fit_reduces_the_residual_moments(walking, tmp_path):
-    """`gaitjax fit` (issue 7): segment masses and centres of mass fitted to the base residuals
+    """`gaitjax fit`: segment masses and centres of mass fitted to the base residuals
     of the same trial (the analysis is compiled already); the objective falls, the bounds
     hold, and the peak residuals before and after are reported."""
     out = tmp_path / "fit"

@@ -118,7 +118,7 @@ _SCRIPT = textwrap.dedent(
 
 
 def _run(env) -> dict:
-    """`_SCRIPT` in a new process with `env`; without the session's JAX compilation cache
+    """`_SCRIPT` in a new process with `env`; without the test run's JAX compilation cache
     (`conftest.py`) unless `env` gives one, so that only gaitjax's own cache is at work."""
     inherited = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
     out = subprocess.run(

@@ -1,4 +1,4 @@
-"""Every solve checks its own result per frame (issue 16, items 1, 2, 4; docs/method.md §12).
+"""Every solve checks its own result per frame (docs/method.md §12).
 
 Each silent case is built from independent truth — a pose made degenerate by construction, a
 linkage at its toggle, positions known to be off the constraints, the same trial in another

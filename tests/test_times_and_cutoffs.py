@@ -1,13 +1,13 @@
-"""Issue 16, items 3 and 5: no silent wrong answers from times or cut-offs.
+"""No silent wrong answers from times or cut-offs.
 
-Item 3: the filters and the splines assume uniform sampling. A time column rounded to 1 ms at
+Times: the filters and the splines assume uniform sampling. A time column rounded to 1 ms at
 a rate with a non-integer number of ms per frame is refused by every array entry point, naming
-the frame; `analyze_sagittal(resample_times=True)` resamples instead. Measured on the code
-before the check, with van den Bogert's running data at 120 Hz (plate at 400 Hz): rounded
+the frame; `analyze_sagittal(resample_times=True)` resamples instead. Measured without the
+check, with van den Bogert's running data at 120 Hz (plate at 400 Hz): rounded
 times gave hip / knee / ankle moments 116 / 15 / 6.9 N·m RMS from the truth over stance
 (uniform times: 8.2 / 4.4 / 7.4), silently.
 
-Item 5: a residual-analysis cut-off at an end of its search band was chosen by the band, not
+Cut-offs: a residual-analysis cut-off at an end of its search band was chosen by the band, not
 by the data; the channels are named in `Result.warnings`, `summary.json` and on stdout.
 """
 
@@ -55,7 +55,7 @@ def sampled(rate: float, seed: int = 0):
     return t, points, resample(data.t, data.moments, t), resample(data.t, data.force[:, 1], t) > 0
 
 
-# ---------------------------------------------------------------------- item 3: uniform times
+# ---------------------------------------------------------------------- uniform times
 
 
 @pytest.mark.parametrize("rate, step_ms, median_ms", [(60.0, 16, 17), (120.0, 9, 8), (150.0, 6, 7)])
@@ -157,7 +157,7 @@ def test_resampled_rounded_times_give_the_moments_of_uniform_times():
         assert diff[j] <= 0.25 * error[j], (j, diff, error)
 
 
-# ---------------------------------------------------------------------- item 5: band edges
+# ---------------------------------------------------------------------- band edges
 
 
 def test_cut_offs_at_the_edges_of_the_band_are_named():
