@@ -13,7 +13,8 @@ Executables are also kept on disk, in `cache_dir()`: a later process loads them 
 traces, lowers nor compiles. An entry's name is a SHA-256 digest of everything the executable
 depends on — the stage, the static structure (a digest of the `Topology` and the other static
 pytree data, not Python's `hash`), argument shapes and dtypes, the chunk, the static options,
-gaitjax's own source files, the JAX and jaxlib versions, the platform, the host CPU and
+the source of the stage's module and of every gaitjax module it imports (`source_closure`: an
+edit to a file reader or a report keeps the programs), the JAX and jaxlib versions, the platform, the host CPU and
 ``XLA_FLAGS`` — so an entry written by another version of gaitjax or JAX, or on another
 machine, is never found, rather than used wrongly. Each entry carries a checksum of its
 payload; a corrupt or unreadable entry is reported by a warning and rebuilt, and an unwritable
@@ -33,6 +34,7 @@ stats()   # {'compiled': …, 'loaded': …, 'reused': …} for this process
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import enum
 import hashlib
@@ -57,6 +59,7 @@ __all__ = [
     "cache_dir",
     "chunk_by_method",
     "clear_memory",
+    "source_closure",
     "stats",
     "structure_digest",
     "wait_for_builds",
@@ -176,17 +179,15 @@ def structure_digest(tree) -> str:
 
 
 _ENVIRONMENT: str | None = None
+_SOURCES: dict[str, str] = {}
+_PACKAGE = Path(__file__).parent
 
 
 def _environment() -> str:
-    """Digest of what else an executable depends on: gaitjax's source, JAX, the machine."""
+    """Digest of what an executable depends on besides its own source: JAX and the machine."""
     global _ENVIRONMENT
     if _ENVIRONMENT is None:
         h = hashlib.sha256()
-        root = Path(__file__).parent
-        for path in sorted(root.rglob("*.py")):
-            h.update(str(path.relative_to(root)).encode())
-            h.update(path.read_bytes())
         cpu = platform.machine()
         try:
             info = Path("/proc/cpuinfo").read_text().splitlines()
@@ -204,6 +205,66 @@ def _environment() -> str:
             h.update(b"\0" + part.encode())
         _ENVIRONMENT = h.hexdigest()
     return _ENVIRONMENT
+
+
+def _module_file(name: str) -> Path | None:
+    """The source file of gaitjax module `name` (a package's ``__init__.py``), if it is one."""
+    base = _PACKAGE.joinpath(*name.split(".")[1:])
+    for path in (base / "__init__.py", base.with_suffix(".py")):
+        if path.is_file():
+            return path
+    return None
+
+
+def _imported_modules(name: str) -> set[str]:
+    """The gaitjax modules that module `name`'s source imports, anywhere in it: ``from .x import
+    y`` names module ``x.y`` where that is a module, else the package or module ``x``."""
+    path = _module_file(name)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_bytes())):
+        if isinstance(node, ast.Import):
+            targets = [(alias.name, None) for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            parts = package.split(".")[: len(package.split(".")) - node.level + 1] if node.level else []
+            module = ".".join(parts + ([node.module] if node.module else []))
+            targets = [(module, alias.name) for alias in node.names]
+        else:
+            continue
+        for module, attribute in targets:
+            if module.partition(".")[0] != "gaitjax":
+                continue
+            if attribute is not None and _module_file(f"{module}.{attribute}") is not None:
+                module = f"{module}.{attribute}"
+            if _module_file(module) is not None:
+                found.add(module)
+    return found
+
+
+def source_closure(module: str) -> list[Path]:
+    """The source files a program defined in gaitjax module `module` can depend on: the module
+    and every gaitjax module it imports, transitively (package ``__init__`` files only where a
+    package itself is imported). A program defined outside gaitjax depends on all of gaitjax."""
+    if _module_file(module) is None or module.partition(".")[0] != "gaitjax":
+        return sorted(_PACKAGE.rglob("*.py"))
+    seen, todo = set(), [module]
+    while todo:
+        name = todo.pop()
+        if name not in seen:
+            seen.add(name)
+            todo.extend(_imported_modules(name) - seen)
+    return sorted(_module_file(name) for name in seen)
+
+
+def _source_digest(module: str) -> str:
+    """Digest of `source_closure(module)`: an edit elsewhere in gaitjax (its readers, the
+    pipeline, the reports) leaves the program's cache entries valid."""
+    if module not in _SOURCES:
+        h = hashlib.sha256()
+        for path in source_closure(module):
+            h.update(str(path.relative_to(_PACKAGE)).encode() + b"\0" + path.read_bytes())
+        _SOURCES[module] = h.hexdigest()
+    return _SOURCES[module]
 
 
 # ---------------------------------------------------------------------- programs
@@ -304,6 +365,7 @@ class FrameProgram:
                 _treedef(f_tree),
                 [[list(s), d] for group in signature for s, d in group],
                 _stable(tuple(sorted(options.items()))),
+                _source_digest(getattr(self.fn, "__module__", None) or ""),
                 _environment(),
             ]
         )

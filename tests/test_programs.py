@@ -184,6 +184,48 @@ def test_entries_of_another_version_are_not_found(tmp_path, monkeypatch):
     assert len(list((tmp_path / "programs").iterdir())) == 2
 
 
+STAGE_MODULES = ("gaitjax.kinematics.consistency", "gaitjax.dynamics.projection", "gaitjax.dynamics.inverse")
+
+
+def test_a_programs_source_is_what_it_imports():
+    """Every gaitjax function or class that a stage's module, or any module of its closure, holds
+    at run time (Python's own import, not the parse) comes from a file of the closure; the file
+    readers, the pipeline and the reports are in no stage's closure."""
+    for name in STAGE_MODULES:
+        files = set(programs.source_closure(name))
+        module_of = {programs._module_file(m) for m in sys.modules if m.startswith("gaitjax")} - {None}
+        for path in files:
+            module = next(m for m in sys.modules if m.startswith("gaitjax") and programs._module_file(m) == path)
+            for value in vars(sys.modules[module]).values():
+                origin = getattr(value, "__module__", None) or ""
+                if origin.startswith("gaitjax.") and callable(value):
+                    assert programs._module_file(origin) in files, (name, module, origin)
+        assert files <= module_of
+        assert not any(part in {"io", "pipeline", "batch", "fitting"} or p.name == "report.py"
+                       for p in files for part in p.relative_to(programs._PACKAGE).parts), name
+
+
+def test_an_edit_outside_a_programs_closure_keeps_its_entries(tmp_path, monkeypatch):
+    """An edit to a file reader keeps every stage's digest (its cache entries stay valid); an edit
+    to the tree solver changes the digest of each stage that imports it."""
+    copy = tmp_path / "gaitjax"
+    for path in programs._PACKAGE.rglob("*.py"):
+        target = copy / path.relative_to(programs._PACKAGE)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_bytes(path.read_bytes())
+    monkeypatch.setattr(programs, "_PACKAGE", copy)
+
+    def digests():
+        monkeypatch.setattr(programs, "_SOURCES", {})
+        return [programs._source_digest(m) for m in STAGE_MODULES]
+
+    before = digests()
+    (copy / "io" / "c3d.py").write_text((copy / "io" / "c3d.py").read_text() + "\n# an edit\n")
+    assert digests() == before
+    (copy / "kinematics" / "solve.py").write_text((copy / "kinematics" / "solve.py").read_text() + "\n# an edit\n")
+    assert all(a != b for a, b in zip(digests(), before))
+
+
 def test_the_cache_keeps_to_its_size_by_dropping_the_least_recently_used(tmp_path, monkeypatch):
     monkeypatch.setenv("GAITJAX_CACHE_DIR", str(tmp_path))
     entries = tmp_path / "programs"
