@@ -1,4 +1,4 @@
-"""``python -m benchmarks``: the whole benchmark in one run (see `benchmarks.suite`).
+"""``python -m benchmarks``: the whole benchmark in one run (see `benchmarks.suite`: one module per stage).
 
     python -m benchmarks                  # 1,000 and 10,000 frames, both XLA fusion settings,
                                           # the walking example as the user runs it (~8 min)

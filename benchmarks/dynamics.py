@@ -1,7 +1,7 @@
 """Inverse dynamics with every reaction force, all frames, of the 33-body, 44-DOF humanoid:
 gaitjax's tree path against Pinocchio's RNEA on the equivalent model, in the same run.
 
-    python -m benchmarks.bench_dynamics [--frames 1000] [--repeats 5]
+    python -m benchmarks.dynamics [--frames 1000] [--repeats 5]
 
 Runs itself twice, with XLA's default CPU fusion and with
 ``XLA_FLAGS=--xla_cpu_use_fusion_emitters=false``; BLAS single-threaded. Prints median µs/frame.
@@ -81,7 +81,7 @@ def main() -> None:
         cmd = [
             sys.executable,
             "-m",
-            "benchmarks.bench_dynamics",
+            "benchmarks.dynamics",
             "--child",
             "--frames",
             str(args.frames),

@@ -5,7 +5,7 @@ gradient (2 evaluations per parameter) in the same run.
 Synthetic trial: exact gait-like motion, 5 mm noise on the data, the base carrying a ground
 reaction. ``--trial bundled``: the OpenSim walking trial through `analyze_trial`, then the
 problem `gaitjax fit` solves (segment masses and centres of mass against the base residuals).
-``python -m benchmarks.bench_fitting [--trial synthetic|bundled] [--frames 20] [--steps 30]
+``python -m benchmarks.fitting [--trial synthetic|bundled] [--frames 20] [--steps 30]
 [--repeat 5]``. BLAS is single-threaded. Prints medians and ratios.
 """
 
