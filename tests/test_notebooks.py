@@ -50,7 +50,7 @@ def test_committed_without_outputs(path):
 def test_notebook_executes(path, tmp_path, monkeypatch):
     monkeypatch.setenv("MPLBACKEND", "Agg")  # no display; the kernel inherits this environment
     # XLA's CPU fusion emitters double the compile time of gaitjax's unrolled tree programs
-    # (README, Benchmarks); the results do not depend on it. Keep any flags CI sets itself.
+    # (README, How it works); the results do not depend on it. Keep any flags CI sets itself.
     if "XLA_FLAGS" not in os.environ:
         monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
     nb = nbformat.read(path, as_version=4)

@@ -1,5 +1,5 @@
 """The main job end to end: `gaitjax analyze --example walking` (OpenSim subject01 walk1
-through the 33-body model), run once, its files and the checks the README states.
+through the 33-body model), run once, its files and the checks docs/validation.md states.
 
 Independent truth here is anatomical and physical: the static trial's epicondyle and
 malleolus markers (joint centres and segment lengths), the plates' own contact intervals, and
@@ -97,7 +97,7 @@ def test_constraints_and_convergence(walking):
 
 
 def test_joint_centres_against_the_static_calibration(walking):
-    """Documented distances (README): the consistent hip and knee centres stay within 15 mm RMS
+    """Documented distances (docs/validation.md): the consistent hip and knee centres stay within 15 mm RMS
     of their marker estimates, every cluster moves less than 5 mm from rigid, and the legs'
     segment lengths in walking match the static trial's epicondyle/malleolus centres within
     10 mm."""
