@@ -74,9 +74,40 @@ def frame_profile_lines(fp: dict, runs: list[dict]) -> list[str]:
     return lines
 
 
-def markdown(res: dict) -> str:
-    """`results.md`: machine, the timing table, ratios, targets, the profile, OpenSim and the
-    bundled trial."""
+HISTORY = "## History"
+
+
+def headline(res: dict) -> str:
+    """One line of the run's main figures, for the history: a user's first and later run, the
+    33-body stages per frame at 1,000 frames, the cohort's rate on two workers."""
+    parts = [res["date"]]
+    st = res.get("startup", {})
+    if st.get("status") == "ok":
+        parts.append(f"walking run first {st['first_run_s']:.1f} s, later {st['second_run']['median']:.2f} s")
+    run = next(
+        (r for r in res["runs"] if r.get("status") == "ok" and r["flags"] == "default" and r["frames"] == 1000), None
+    )
+    if run:
+        us = [run[k]["run"]["median"] / 1000 * 1e6 for k in ("consistency", "mass_orthogonal", "dynamics")]
+        parts.append("per frame {:.0f} / {:.0f} / {:.0f} µs".format(*us))
+    co = res.get("cohort", {})
+    if co.get("status") == "ok":
+        parts.append(f"cohort {co['trials_per_minute']['batch_2_workers']:.0f} trials/min on 2 workers")
+    return "- " + "; ".join(parts)
+
+
+def history(previous: str, res: dict) -> list[str]:
+    """The history section of a new `results.md`: this run's `headline` above the lines of the
+    `previous` file's history (newest first), so that a rerun never loses the record."""
+    old = previous.split(HISTORY, 1)[1].strip().splitlines() if HISTORY in previous else []
+    old = [line for line in old if line.startswith("- ")]
+    note = "Each run's main figures, newest first (machines and loads differ: see each run's own file in git):"
+    return ["", HISTORY, "", note, "", headline(res), *old]
+
+
+def markdown(res: dict, previous: str = "") -> str:
+    """`results.md`: machine, the timing table, ratios, targets, the profile, OpenSim, the
+    bundled trial, and the history kept from the `previous` file."""
     m = res["machine"]
     la = lambda x: " ".join(f"{v:.1f}" for v in x)  # noqa: E731
     lines = [
@@ -260,4 +291,5 @@ def markdown(res: dict) -> str:
         )
     else:
         lines.append(f"{b['status']}.")
+    lines += history(previous, res)
     return "\n".join(lines) + "\n"

@@ -210,6 +210,8 @@ def run(
     results["wall_s"] = (datetime.datetime.now(datetime.timezone.utc) - started).total_seconds()
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
-    (out / "results.md").write_text(markdown(results))
+    previous = out / "results.md"
+    previous = previous.read_text(encoding="utf-8") if previous.exists() else ""
+    (out / "results.md").write_text(markdown(results, previous))
     say(f"wrote {out / 'results.json'} and {out / 'results.md'}")
     return results
