@@ -25,43 +25,11 @@ from gaitjax.cli import main
 from gaitjax.examples.isb import SEGMENTS, isb_running
 from gaitjax.pipeline import VARIANTS, analyze_sagittal
 from gaitjax.pipeline.ground import plate_wrench
-from gaitjax.signal import butterworth_lowpass, resample
+from gaitjax.signal import butterworth_lowpass
+from gaitjax.testing.newton_euler import classic_newton_euler
 
 ISSUE_RMS = {"hip": 14.0, "knee": 7.5, "ankle": 6.0}  # the issue's classic Newton–Euler, N·m
 JOINTS = ("hip", "knee", "ankle")
-
-
-def _cross2(a, b):
-    return a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-
-
-def classic_newton_euler(points, t, force, moment, fs, fc, force_t, fs_plate):
-    """Winter's 2D Newton–Euler, foot → shank → thigh. `force` `(F, 3)`, `moment` `(F,)` about
-    the lab origin; `fc=None`: no filtering. Returns hip, knee, ankle moments (data convention)."""
-    lp = (lambda x, f: x) if fc is None else (lambda x, f: butterworth_lowpass(x, f, fc))
-    P = {n: lp(x[:, :2], fs) for n, x in points.items()}
-    Fd = resample(force_t, lp(force[:, :2], fs_plate), t)
-    Md = resample(force_t, lp(moment, fs_plate), t)  # distal load, at the lab origin
-    g = np.array([0.0, -9.81])
-
-    def dd(x):
-        return np.gradient(np.gradient(x, t, axis=0), t, axis=0)
-
-    out = {}
-    for joint, seg, prox, dist in (
-        ("ankle", "foot_r", "ankle_r", "toe_r"),
-        ("knee", "shank_r", "knee_r", "ankle_r"),
-        ("hip", "thigh_r", "hip_r", "knee_r"),
-    ):
-        s = SEGMENTS[seg]
-        u = P[dist] - P[prox]
-        c = P[prox] + s["com"] * u
-        Fp = s["mass"] * (dd(c) - g) - Fd
-        alpha = dd(np.unwrap(np.arctan2(u[:, 1], u[:, 0])))
-        Mp = s["inertia"] * alpha - Md - _cross2(-c, Fd) - _cross2(P[prox] - c, Fp)
-        out[joint] = Mp
-        Fd, Md = -Fp, -Mp - _cross2(P[prox], Fp)
-    return out
 
 
 def _rms(m, truth, stance):
@@ -79,7 +47,7 @@ def lab():
         noisy[:, :2] += 1e-3 * rng.standard_normal((len(t), 2))
         points[name] = noisy
     forces = {"force": data.force[::10], "cop": data.cop_x[::10]}
-    result = analyze_sagittal(points, t, forces, data.t[::10], segments=SEGMENTS)
+    result = analyze_sagittal(points, t, forces, data.t[::10], segments=SEGMENTS, cutoff="residual")
     stance = data.force[::100, 1] > 0
     return data, points, t, forces, result, stance
 
@@ -87,7 +55,7 @@ def lab():
 def test_classic_newton_euler_is_exact_on_the_clean_data():
     data = isb_running()
     f, m = plate_wrench({"force": data.force, "cop": data.cop_x})
-    ms = classic_newton_euler(data.points, data.t, f, m[:, 2], 1e4, None, data.t, 1e4)
+    ms = classic_newton_euler(data.points, data.t, f, m[:, 2], 1e4, None, data.t, 1e4, SEGMENTS)
     stance = data.force[:, 1] > 0
     rms = _rms(ms, data.moments, stance)
     assert max(rms.values()) < 0.5, rms  # N·m: ~1% of the hip's stance peak (central differences)
@@ -127,7 +95,7 @@ def test_isb_moments_against_truth_and_classic(lab):
     rms = {v: _rms(result.joint_moments(v), truth, stance) for v in VARIANTS}
     f, m = plate_wrench(forces)
     classic = _rms(
-        classic_newton_euler(points, t, f, m[:, 2], 100.0, result.cutoff, data.t[::10], 1000.0), truth, stance
+        classic_newton_euler(points, t, f, m[:, 2], 100.0, result.cutoff, data.t[::10], 1000.0, SEGMENTS), truth, stance
     )
     print({**rms, "classic": classic})
     for v in VARIANTS:
@@ -155,7 +123,9 @@ def test_issue_numbers_at_a_cut_off_that_allows_them(lab):
     truth = data.moments[::100]
     ours, nonconsistent = (_rms(result.joint_moments(v), truth, stance) for v in ("mass_orthogonal", "nonconsistent"))
     f, m = plate_wrench(forces)
-    classic = _rms(classic_newton_euler(points, t, f, m[:, 2], 100.0, 15.0, data.t[::10], 1000.0), truth, stance)
+    classic = _rms(
+        classic_newton_euler(points, t, f, m[:, 2], 100.0, 15.0, data.t[::10], 1000.0, SEGMENTS), truth, stance
+    )
     for j in JOINTS:
         assert ours[j] <= ISSUE_RMS[j] and ours[j] <= nonconsistent[j], (j, ours, nonconsistent)
     assert ours["hip"] <= classic["hip"] and ours["ankle"] <= classic["ankle"], (ours, classic)
@@ -175,6 +145,7 @@ def test_cli_analyze_writes_everything(tmp_path):
         "kinematics.csv",
         "summary.json",
         "moments.png",
+        "cutoff.png",
         "constraints.png",
     ]
     for name in expected:
@@ -188,5 +159,8 @@ def test_cli_analyze_writes_everything(tmp_path):
     assert len(rows) == 1 + 61
     summary = json.loads((out / "summary.json").read_text())
     assert summary["cutoff_hz"]["markers"] == summary["cutoff_hz"]["forces"]
+    choice = summary["cutoff_choice"]  # the default: the residual closest to white noise
+    assert choice["method"] == "auto" and choice["cutoff_hz"] == summary["cutoff_hz"]["markers"]
+    assert choice["cutoff_hz"] == choice["fc_grid_hz"][int(np.argmin(choice["whiteness"]))]
     assert summary["max_constraint_violation"]["after_projection"] <= 1e-12
     assert set(summary["timings_s"]) >= {"filter", "consistent_kinematics", "inverse_dynamics_consistent"}
