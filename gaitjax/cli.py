@@ -150,7 +150,7 @@ def _analyze_isb(args: argparse.Namespace) -> int:
     summary = result.summary()
     print(
         f"ISB simulated running: {len(t)} frames at {args.rate:g} Hz, plate at {args.force_rate:g} Hz, "
-        f"cut-off {result.cutoff:.2f} Hz (markers and plate)"
+        f"cut-off {result.cutoff:.2f} Hz ({result.cutoff_method}; markers and plate)"
     )
     print(
         "max |Φ| before / after projection: {before_projection:.3e} / {after_projection:.3e}".format(
@@ -174,15 +174,17 @@ def _print_warnings(result) -> None:
 
 
 def _cutoff(value: str) -> str | float:
-    """`--cutoff`: ``residual`` or a positive frequency (Hz)."""
-    if value == "residual":
+    """`--cutoff`: ``auto``, ``residual``, ``dynamic`` or a positive frequency (Hz)."""
+    if value in ("auto", "residual", "dynamic"):
         return value
     try:
         fc = float(value)
     except ValueError:
         fc = float("nan")
     if not fc > 0:
-        raise argparse.ArgumentTypeError(f"must be 'residual' or a positive frequency in Hz, got {value!r}")
+        raise argparse.ArgumentTypeError(
+            f"must be 'auto', 'residual', 'dynamic' or a positive frequency in Hz, got {value!r}"
+        )
     return fc
 
 
@@ -259,8 +261,8 @@ def _analyze(args: argparse.Namespace) -> int:
     s = result.summary()
     c = s["checks"]
     print(
-        f"cut-off {result.cutoff:.2f} Hz (markers and plates); max |Φ| before / after projection: "
-        "{before_projection:.3e} / {after_projection:.3e}".format(**s["max_constraint_violation"])
+        f"cut-off {result.cutoff:.2f} Hz ({result.cutoff_method}; markers and plates); max |Φ| before / after "
+        "projection: {before_projection:.3e} / {after_projection:.3e}".format(**s["max_constraint_violation"])
     )
     pf = c["peak_plantarflexor_moment_nm_per_kg"]
     print(
@@ -396,9 +398,11 @@ def _analyze_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="directory to write the results into")
     parser.add_argument(
         "--cutoff",
-        default="residual",
+        default="auto",
         type=_cutoff,
-        help="low-pass cut-off of markers and plates, Hz, or 'residual' (Winter's residual analysis)",
+        help="low-pass cut-off of markers and plates: 'auto' (default: the residual closest to white noise), "
+        "'residual' (Winter's residual analysis), 'dynamic' (least on-plate base residual force; whole-body and "
+        "lower-body trials with plates) or Hz",
     )
     parser.add_argument(
         "--fit", action="store_true", help="fit segment masses and centres of mass to the base residuals (whole body)"

@@ -27,7 +27,9 @@ paths = write_outputs(result, "out/")
   variable, value`); `cycles.png`: their mean ± SD per side, toe off marked.
 - with a fit (`gaitjax analyze --fit`): `fit.json`, `fit.png`.
 - `moments.png` (per side: hip, knee, ankle and support moments of the four variants, the
-  paper's Figs 10–13), `residuals.png` (base residuals), `constraints.png` (max|Φ|).
+  paper's Figs 10–13), `residuals.png` (base residuals), `cutoff.png` (the curve the cut-off
+  was chosen on: the residual's whiteness, the residual analysis, or the on-plate base residual
+  force against the cut-off), `constraints.png` (max|Φ|).
 
 matplotlib is imported only here, and only its object-oriented `Figure` (never pyplot).
 """
@@ -198,6 +200,7 @@ def _write_outputs(result: Result, out, truth, fit, subject: str, trial: str | N
     plot_cycles(cycles, path("cycles.png"))
     _plot_moments(result, path("moments.png"), truth)
     _plot_residuals(result, path("residuals.png"))
+    _plot_cutoff(result, path("cutoff.png"))
     _plot_constraints(result, path("constraints.png"))
     if fit is not None:
         write_json_summary(path("fit.json"), fit.summary())
@@ -344,6 +347,34 @@ def _plot_residuals(result: Result, png: str) -> None:
     for ax in axes:
         ax.set_xlabel("time (s)")
     axes[0].legend(fontsize=8)
+    fig.suptitle(f"markers and plates low-passed at {result.cutoff:.2f} Hz ({result.cutoff_method})", fontsize=9)
+    _save(fig, png)
+
+
+def _plot_cutoff(result: Result, png: str) -> None:
+    """`cutoff.png`: the curve the cut-off was chosen on (`Result.cutoff_choice`), the choice marked."""
+    choice = result.cutoff_choice()
+    fig, ax = _figure(1, 1, figsize=(6.5, 3.6))
+    method = choice["method"]
+    if method == "auto":
+        ax.plot(choice["fc_grid_hz"], choice["whiteness"], "k")
+        ax.set_ylabel(f"residual's Σ ρ_k², k = 1…{result.residual.lags} (mean)")
+    elif method == "dynamic":
+        curve = choice["curve"]
+        ax.plot(curve["cutoff_hz"], curve["on_plate_base_force_rms_n"], "k.-")
+        ax.set_ylabel("on-plate base residual force, RMS (N)")
+    elif method == "residual":
+        a = result.residual
+        r = np.asarray(a.residual).reshape(len(a.fc_grid), -1)
+        ax.plot(a.fc_grid, 1e3 * np.sqrt(np.mean(r**2, axis=1)), "k", label="residual, RMS over coordinates")
+        ax.axvspan(*a.search_range, color="0.9", label="search band")
+        ax.set_ylabel("residual (mm)")
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "cut-off given", ha="center", va="center", transform=ax.transAxes)
+    ax.axvline(result.cutoff, color="C3", lw=1)
+    ax.set_xlabel("cut-off (Hz)")
+    ax.set_title(f"{method}: {result.cutoff:.2f} Hz", fontsize=9)
     _save(fig, png)
 
 

@@ -96,7 +96,10 @@ def _write(tmp_path, text: str) -> Path:
         (("height = 1.85", "height = -1.85"), r"line 20 \(\[subjects.S02\] height\): height must be positive"),
         (('markers = "noisy.csv"', 'markers = "missing.trc"'), r"line 15 .*markers file 'missing.trc' does not exist"),
         (("[subjects.S02.trials.broken]", "[subjects.S02.trials.'a b']"), r"'a b' cannot be a folder name"),
-        (('cutoff = "residual"', 'cutoff = "low"'), r"line 2 \(\[defaults\] cutoff\): cutoff must be 'residual'"),
+        (
+            ('cutoff = "residual"', 'cutoff = "low"'),
+            r"line 2 \(\[defaults\] cutoff\): cutoff must be 'auto', 'residual', 'dynamic' or a positive",
+        ),
         (("[subjects.S02]", "[subjects.S01]"), r"not valid TOML: .*line 18"),  # a subject twice
         (('cutoff = "residual"', 'cutoff = "residual"\nmodel = "upper-body"'), r"model must be one of"),
     ],

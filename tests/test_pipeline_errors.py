@@ -455,7 +455,9 @@ def test_cli_usage_errors(tmp_path, capsys):
     with pytest.raises(SystemExit) as stop:
         main(["analyze", "--example", "walking", "--cutoff", "-3", "--out", str(tmp_path)])
     err = capsys.readouterr().err
-    assert stop.value.code == 2 and "--cutoff: must be 'residual' or a positive frequency in Hz" in err
+    assert (
+        stop.value.code == 2 and "--cutoff: must be 'auto', 'residual', 'dynamic' or a positive frequency in Hz" in err
+    )
 
 
 # A plate never touched.

@@ -7,8 +7,9 @@ before the check, with van den Bogert's running data at 120 Hz (plate at 400 Hz)
 times gave hip / knee / ankle moments 116 / 15 / 6.9 N·m RMS from the truth over stance
 (uniform times: 8.2 / 4.4 / 7.4), silently.
 
-Item 5: a residual-analysis cut-off at an end of its search band was chosen by the band, not
-by the data; the channels are named in `Result.warnings`, `summary.json` and on stdout.
+Item 5: a residual-analysis cut-off (``cutoff="residual"``) at an end of its search band was
+chosen by the band, not by the data; the channels are named in `Result.warnings`,
+`summary.json` and on stdout.
 """
 
 import json
@@ -145,8 +146,10 @@ def test_resampled_rounded_times_give_the_moments_of_uniform_times():
     data = isb_running()
     t, points, truth, stance = sampled(120.0)
     forces = {"force": data.force[::25], "cop": data.cop_x[::25]}
-    uniform = analyze_sagittal(points, t, forces, data.t[::25], segments=SEGMENTS)
-    rounded = analyze_sagittal(points, in_ms(t), forces, in_ms(data.t[::25]), segments=SEGMENTS, resample_times=True)
+    uniform = analyze_sagittal(points, t, forces, data.t[::25], segments=SEGMENTS, cutoff="residual")
+    rounded = analyze_sagittal(
+        points, in_ms(t), forces, in_ms(data.t[::25]), segments=SEGMENTS, resample_times=True, cutoff="residual"
+    )
     np.testing.assert_allclose(rounded.t, t, rtol=0, atol=1e-12)
     assert rounded.cutoff == pytest.approx(uniform.cutoff, rel=0.10)
     mu, mr = uniform.joint_moments(), rounded.joint_moments()
@@ -186,12 +189,13 @@ def test_pipeline_and_cli_report_a_cut_off_at_the_top_of_the_band(tmp_path, monk
     """The ISB running example with its band cut to 2–6 Hz: every coordinate's crossing (6.7 to
     11.5 Hz) is above it, all eight are clipped to 6 Hz and named; with the default 2–15 Hz the
     example prints no warning (its cut-off is 11.4 Hz)."""
-    assert main(["analyze", "--example", "isb-running", "--out", str(tmp_path / "default")]) == 0
+    residual = ["--cutoff", "residual"]
+    assert main(["analyze", "--example", "isb-running", *residual, "--out", str(tmp_path / "default")]) == 0
     assert "warning" not in capsys.readouterr().out
     assert json.loads((tmp_path / "default" / "summary.json").read_text())["warnings"] == []
 
     monkeypatch.setattr(pipeline, "analyze_sagittal", partial(pipeline.analyze_sagittal, search_range=(2.0, 6.0)))
-    assert main(["analyze", "--example", "isb-running", "--out", str(tmp_path / "narrow")]) == 0
+    assert main(["analyze", "--example", "isb-running", *residual, "--out", str(tmp_path / "narrow")]) == 0
     out = capsys.readouterr().out
     summary = json.loads((tmp_path / "narrow" / "summary.json").read_text())
     analysis = summary["residual_analysis"]

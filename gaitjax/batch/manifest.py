@@ -3,7 +3,7 @@
 ```toml
 [defaults]                      # optional: for every trial unless it says otherwise
 model = "whole-body"            # or "lower-body", or "sagittal" (then also side = "r" | "l")
-cutoff = "residual"             # or a frequency in Hz
+cutoff = "auto"                 # or "residual", "dynamic", or a frequency in Hz
 
 [subjects.S01]
 mass = 72.6                     # kg (required)
@@ -34,6 +34,7 @@ __all__ = ["Manifest", "ManifestError", "TrialSpec", "load_manifest"]
 _SUBJECT_KEYS = {"mass": float, "height": float, "static": Path, "marker_map": str, "segments": Path, "trials": dict}
 _TRIAL_KEYS = {"markers": Path, "forces": Path, "model": str, "side": str, "cutoff": (str, float), "up": str}
 _MODELS = ("whole-body", "lower-body", "sagittal")
+_CUTOFFS = ("auto", "residual", "dynamic")  # gaitjax.pipeline.condition.CUTOFF_METHODS
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 
@@ -56,7 +57,7 @@ class TrialSpec:
     segments: Path | None = None
     model: str = "whole-body"
     side: str = "r"
-    cutoff: str | float = "residual"
+    cutoff: str | float = "auto"
     up: str | None = None
 
     @property
@@ -156,8 +157,10 @@ def _section(table: dict, allowed: dict, header: str, where: _Locator) -> dict:
             raise where.error(header, key, f"{key} must be a string, got {value!r}")
         if kind is dict and not isinstance(value, dict):
             raise where.error(header, key, f"{key} must be a table")
-        if kind == (str, float) and not (value == "residual" or (isinstance(value, (int, float)) and value > 0)):
-            raise where.error(header, key, f"{key} must be 'residual' or a positive frequency (Hz), got {value!r}")
+        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if kind == (str, float) and not (value in _CUTOFFS or (number and value > 0)):
+            choices = ", ".join(f"'{c}'" for c in _CUTOFFS)
+            raise where.error(header, key, f"{key} must be {choices} or a positive frequency (Hz), got {value!r}")
     return dict(table)
 
 

@@ -10,8 +10,9 @@ filters them, and it has no step 2):
 
 1. **Condition** (`condition`). Trim to the frames from the first to the last in which every
    marker the marker map needs is seen; fill the gaps between by spline (refuse longer ones);
-   low-pass the markers by a zero-phase Butterworth filter (Winter's residual analysis picks
-   the cut-off, or give one).
+   low-pass the markers by a zero-phase Butterworth filter at one cut-off: by default the one
+   whose residual is closest to white noise (Challis 1999), or Winter's residual analysis, or
+   the least on-plate base residual force (``dynamic``), or given.
 2. **Points** (`analyze.lab_points`). The anatomical points from the markers by the
    marker map (`gaitjax.landmarks`), turned into the model's axes (y up, facing +x).
 3. **Ground reaction** (`ground`). Filtered at the *same* cut-off by default: van den Bogert &

@@ -15,14 +15,16 @@ from ..io.errors import MarkerError
 from ..io.trial import axis_vector, lab_rotation
 from ..kinematics import check_times
 from ..landmarks import WELL_DETERMINED, MarkerMap, MarkerMapError, anatomical_points, compare_hip_centres
-from .checks import lab_checks
+from ..kinematics.measure import frame_ranges
+from ..signal import FilterError
+from .checks import lab_checks, measured_frames, on_plate_force_rms
 from .condition import condition_markers, filter_points, on_uniform_times, sampling_rate
 from .ground import filtered_plate, ground_loads, lab_ground, plate_wrench
 from .result import Result
 from .subject import MODELS, Subject, planar_inertia, subject_model
 from .variants import Stages, prepare_programs, solve_variants
 
-__all__ = ["analyze_sagittal", "analyze_trial", "facing_axis"]
+__all__ = ["DYNAMIC_STEP", "analyze_sagittal", "analyze_trial", "dynamic_cutoff", "dynamic_grid", "facing_axis"]
 
 
 def analyze_trial(
@@ -36,7 +38,7 @@ def analyze_trial(
     model: str = "whole-body",
     side: str = "r",
     segments=None,
-    cutoff: str | float = "residual",
+    cutoff: str | float = "auto",
     same_cutoff: bool = True,
     search_range: str | tuple[float, float] = "markers",
     max_gap: float = 0.2,
@@ -63,9 +65,11 @@ def analyze_trial(
     - `mass` (kg), `height` (m): the subject; `segments`: measured segment properties (TOML
       path or mapping, `gaitjax.models.anthropometry`) replacing de Leva's. Segment lengths
       not given are the trial averages of the anatomical points.
-    - `cutoff`, `same_cutoff`, `search_range`: as in `analyze_sagittal`; the default search
-      range is the paper's 2–8 Hz for walking. Without `same_cutoff` the plates are filtered
-      at a quarter of their rate.
+    - `cutoff`, `same_cutoff`, `search_range`: as in `analyze_sagittal` (the search range is
+      residual analysis'; by default the paper's 2–8 Hz for walking), and ``"dynamic"``: the
+      cut-off of `DYNAMIC_GRID` with the least on-plate base residual force
+      (`dynamic_cutoff`; whole-body and lower-body models, trials with plates). Without
+      `same_cutoff` the plates are filtered at a quarter of their rate.
     - `max_gap`: longest marker gap (s) filled by spline; the trial is first trimmed to the
       frames from the first to the last in which every marker the map needs is seen.
     - `hip_centre`: ``"harrington"``, ``"bell"`` or ``"score"`` (the functional centre of the
@@ -77,6 +81,14 @@ def analyze_trial(
     **Returns:** a `Result` for the model's sides, in the model's lab axes: y up, x the
     horizontal file axis the feet point along (`facing_axis`), z to the right.
     """
+    if cutoff == "dynamic":
+        options = dict(marker_map=marker_map, mass=mass, height=height, static=static, model=model, side=side)
+        options |= dict(segments=segments, max_gap=max_gap, hip_centre=hip_centre, hip_trial=hip_trial)
+
+        def run(fc, progress=None, same=same_cutoff):
+            return analyze_trial(trial, plates, **options, cutoff=fc, same_cutoff=same, progress=progress)
+
+        return dynamic_cutoff(run, trial.rate, progress)
     describe = subject_model(model)
     check_times(trial.t, len(trial.t), name=f"{trial.source}: the time column")
     prepare_programs(describe.topology(side), describe.sides(side))
@@ -103,6 +115,64 @@ def analyze_trial(
     )
     static_lengths = describe.static_lengths(lm.landmarks.static_points)
     return replace(result, checks=lab_checks(result, reactions, mass, static_lengths))
+
+
+DYNAMIC_STEP = 1.0
+"""Hz between the cut-offs `dynamic_cutoff` tries."""
+
+
+def dynamic_grid(fs: float) -> np.ndarray:
+    """The cut-offs `dynamic_cutoff` tries at marker rate `fs`: 2 Hz to fs/4 (at most 20 Hz),
+    `DYNAMIC_STEP` apart."""
+    return np.arange(2.0, min(fs / 4, 20.0) + 1e-9, DYNAMIC_STEP)
+
+
+def dynamic_cutoff(run, fs: float, progress=None) -> Result:
+    """The run at the cut-off of `dynamic_grid` whose on-plate base residual force is least.
+
+    Where every stance foot stands on a plate the plates measure the whole ground reaction, and
+    the base residual force is the disagreement between the body's acceleration from the
+    markers and from the plates (`checks.on_plate_force_rms`): a measure of the cut-off
+    independent of the markers' own statistics. For the curve the plates are filtered only at
+    a quarter of their rate: filtered at the markers' cut-off too, both sides of the linear
+    Newton equation would lose the same content and the residual would fall with the cut-off
+    without measuring what the filter took. The returned run filters both at the chosen
+    cut-off (unless `same_cutoff` was off). `run(fc, progress=None, same=...)` analyses the
+    trial at `fc`, the plates at the same cut-off if `same`.
+    **Returns:** the `Result` at the minimum, with the curve in `Result.dynamic_curve`.
+    """
+    grid = dynamic_grid(fs)
+    curve = []
+    for fc in grid:
+        result = run(float(fc), same=False)
+        if tuple(result.sides) != ("r", "l"):
+            raise FilterError(
+                f"--cutoff dynamic needs both legs on plates (the whole-body or lower-body model), not the "
+                f"{result.subject.get('model')} model: use --cutoff auto, or residual, or a cut-off in Hz"
+            )
+        measured = measured_frames(result)
+        if not measured.any():
+            raise FilterError(
+                "--cutoff dynamic needs frames where every stance foot is on a plate, and this trial has none: "
+                "use --cutoff auto, or residual, or a cut-off in Hz"
+            )
+        curve.append(on_plate_force_rms(result, measured))
+        result_plates_cutoff = result.force_cutoff
+    best = int(np.argmin(curve))
+    result = run(float(grid[best]), progress)
+    about = {
+        "cutoff_hz": grid.tolist(),
+        "on_plate_base_force_rms_n": curve,
+        "plates_filtered_at_hz": result_plates_cutoff,
+        "frames": frame_ranges(np.flatnonzero(measured_frames(result))),
+    }
+    warnings = ()
+    if best in (0, len(grid) - 1):
+        warnings = (
+            f"cut-off dynamic: the least on-plate base residual force is at the {'bottom' if best == 0 else 'top'} "
+            f"of the cut-offs tried, {grid[0]:g}–{grid[-1]:g} Hz: set by the range, not by the data.",
+        )
+    return replace(result, dynamic_curve=about, warnings=result.warnings + warnings)
 
 
 def map_for_trial(marker_map: MarkerMap, trial: MarkerTrial, static, describe, side: str):
@@ -244,7 +314,7 @@ def analyze_sagittal(
     segments: Mapping[str, Mapping[str, float]],
     side: str = "r",
     rate: float | None = None,
-    cutoff: str | float = "residual",
+    cutoff: str | float = "auto",
     same_cutoff: bool = True,
     search_range: str | tuple[float, float] = (2.0, 15.0),
     resample_times: bool = False,
@@ -263,11 +333,14 @@ def analyze_sagittal(
       ``com`` fraction of ``length`` from the proximal point, ``length`` m.
     - `side`: ``"r"`` or ``"l"``.
     - `rate`: marker rate (Hz); default from `t`.
-    - `cutoff`: ``"residual"`` (Winter's residual analysis over `search_range`; the largest
-      coordinate's cut-off, `gaitjax.signal.same_cutoff`) or a cut-off in Hz.
+    - `cutoff`: ``"auto"`` (the default: the cut-off whose residual is closest to white noise,
+      `gaitjax.signal.whiteness_cutoff`, over 2 Hz to a quarter of the rate), ``"residual"``
+      (Winter's residual analysis over `search_range`; the largest coordinate's cut-off,
+      `gaitjax.signal.same_cutoff`) or a cut-off in Hz. Coordinates that do not vary are left
+      out of either choice.
     - `same_cutoff`: filter the ground reaction at the markers' cut-off (default, van den
       Bogert & de Koning 1996); if ``False``, by its own residual analysis (``"forces"`` range).
-    - `search_range`: band (Hz) for the markers' residual analysis. The default 2–15 Hz is
+    - `search_range`: band (Hz) for the markers' residual analysis (``cutoff="residual"``). The default 2–15 Hz is
       for running: heel strike puts content above the paper's 8 Hz into the distal markers
       (see `tests/test_signal_isb.py`); pass ``"markers"`` for the paper's 2–8 Hz.
     - `resample_times`: if ``True``, times need not be uniform: the markers and the plate's
@@ -280,6 +353,11 @@ def analyze_sagittal(
 
     **Returns:** a `Result`.
     """
+    if cutoff == "dynamic":
+        raise FilterError(
+            "cutoff='dynamic' needs a lab trial with both legs on plates (analyze_trial): use 'auto', 'residual' "
+            "or a cut-off in Hz"
+        )
     stage = Stages(progress)
     describe = MODELS["sagittal"]
     topology = describe.topology(side)

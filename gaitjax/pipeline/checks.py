@@ -7,7 +7,7 @@ import numpy as np
 from ..cycles import gait_events
 from ..kinematics.measure import frame_ranges
 
-__all__ = ["dynamic_checks", "lab_checks"]
+__all__ = ["dynamic_checks", "lab_checks", "measured_frames", "on_plate_force_rms"]
 
 
 def lab_checks(result, reactions, mass: float, static_lengths) -> dict:
@@ -46,12 +46,22 @@ def dynamic_checks(result, mass: float) -> dict:
     }
     fy = np.asarray(result.dynamics["mass_orthogonal"].base_force)[:, 1]
     checks["vertical_residual_force"] = _peak_rms(fy, mass)
-    measured = _measured_frames(result) if tuple(result.sides) == ("r", "l") else None
+    measured = measured_frames(result) if tuple(result.sides) == ("r", "l") else None
     if measured is not None and measured.any():  # both feet, and frames where every stance foot is on a plate
         checks["vertical_residual_force_on_plates"] = _peak_rms(fy[measured], mass) | {
             "frames": frame_ranges(np.flatnonzero(measured))
         }
+        checks["residual_force_on_plates_rms_n"] = on_plate_force_rms(result, measured)
     return checks
+
+
+def on_plate_force_rms(result, measured=None) -> float:
+    """RMS over the `measured` frames (default `measured_frames`) of the magnitude of the default
+    variant's base residual force (N): there the plates measure the whole ground reaction, so the
+    residual is the disagreement of the body's acceleration from the markers with the plates'."""
+    measured = measured_frames(result) if measured is None else measured
+    f = np.asarray(result.dynamics["mass_orthogonal"].base_force)[measured]
+    return float(np.sqrt(np.mean(np.sum(f**2, axis=1))))
 
 
 def _peak_rms(fy, mass: float) -> dict:
@@ -62,7 +72,7 @@ def _peak_rms(fy, mass: float) -> dict:
     }
 
 
-def _measured_frames(result) -> np.ndarray:
+def measured_frames(result) -> np.ndarray:
     """`(T,)` bool: the frames in which each foot is in swing or stands on a plate (gait events,
     `gaitjax.cycles.gait_events`), so that the ground reaction on the body is measured whole.
     Elsewhere a foot stands beside the plates and the residual holds its unmeasured load."""

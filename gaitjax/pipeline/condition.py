@@ -1,5 +1,5 @@
 """Step 1, condition: the frames every needed marker is seen in, gaps filled, markers low-passed
-at a cut-off from residual analysis (docs/method.md §8)."""
+at one cut-off, chosen from the data by default (docs/method.md §8)."""
 
 from __future__ import annotations
 
@@ -9,11 +9,28 @@ import numpy as np
 
 from ..io import MarkerTrial
 from ..kinematics import MissingDataError, check_times
-from ..signal import GapError, butterworth_lowpass, fill_gaps, residual_analysis, resample
+from ..signal import (
+    FilterError,
+    GapError,
+    butterworth_lowpass,
+    fill_gaps,
+    residual_analysis,
+    resample,
+    whiteness_cutoff,
+)
 from ..signal import same_cutoff as largest_cutoff
 from ..signal.residual import SEARCH_RANGES
+from ..signal.whiteness import varying
 
-__all__ = ["condition_markers", "filter_points", "marker_cutoff", "on_uniform_times", "sampling_rate", "trim_to_seen"]
+__all__ = [
+    "CUTOFF_METHODS",
+    "condition_markers",
+    "filter_points",
+    "marker_cutoff",
+    "on_uniform_times",
+    "sampling_rate",
+    "trim_to_seen",
+]
 
 
 def sampling_rate(t) -> float:
@@ -64,17 +81,45 @@ def trim_to_seen(trial: MarkerTrial, needed, max_gap: int):
     return replace(trial, positions=positions, t=t), int(first), len(trial.t) - len(t)
 
 
+CUTOFF_METHODS = ("auto", "residual", "dynamic")
+"""The cut-off choices besides a number (Hz): ``auto`` the residual closest to white noise
+(`gaitjax.signal.whiteness_cutoff`), ``residual`` Winter's residual analysis, ``dynamic`` the
+least on-plate base residual force (`analyze_trial`; docs/method.md §8)."""
+
+
 def marker_cutoff(x, fs: float, cutoff, search_range, channels):
-    """The markers' cut-off (Hz), the `ResidualAnalysis` behind it (``None`` if given) and the
-    warnings it calls for (`edge_warnings`). `channels`: the names of `x`'s coordinates."""
+    """The markers' cut-off (Hz), the analysis behind it (`WhitenessAnalysis` for ``"auto"``,
+    `ResidualAnalysis` for ``"residual"``, ``None`` if given) and the warnings it calls for.
+    `channels`: the names of `x`'s coordinates; constant ones (z of planar data) are left out of
+    the choice and its warnings."""
+    if cutoff == "auto":
+        analysis = whiteness_cutoff(x, fs, channels=channels)
+        return analysis.cutoff, analysis, whiteness_warnings(analysis)
     if cutoff != "residual":
         return float(cutoff), None, ()
     top = SEARCH_RANGES[search_range][1] if isinstance(search_range, str) else search_range[1]
     # Where the default noise region (2·top to fs/4) is narrower than 1 Hz (or empty): top + 1 to fs/4,
     # 16–25 Hz at 100 Hz, 16–30 Hz at 120 Hz, 9–15 Hz at 60 Hz.
     noise = (top + 1.0, fs / 4) if 2.0 * top > fs / 4 - 1.0 else None
-    analysis = residual_analysis(x, fs, search_range=search_range, noise_region=noise, channels=channels)
+    flat = np.asarray(x, dtype=np.float64).reshape(len(x), -1)
+    used = varying(flat)
+    if not used.any():
+        raise FilterError("every marker coordinate is constant: there is nothing to analyse; give the cut-off in Hz.")
+    names = [c for c, u in zip(channels, used, strict=True) if u]
+    analysis = residual_analysis(flat[:, used], fs, search_range=search_range, noise_region=noise, channels=names)
     return largest_cutoff(analysis), analysis, edge_warnings(analysis)
+
+
+def whiteness_warnings(analysis) -> tuple[str, ...]:
+    """A warning if the whiteness minimum is at an end of its grid (`WhitenessAnalysis.at_edge`)."""
+    if analysis.at_edge is None:
+        return ()
+    lo, hi = analysis.fc_grid[[0, -1]]
+    return (
+        f"cut-off auto: the residual is closest to white at the {analysis.at_edge} of the grid {lo:g}–{hi:g} Hz "
+        f"({analysis.cutoff:g} Hz): set by the grid, not by the data. Give the cut-off yourself (cutoff= in Hz; "
+        "gaitjax analyze --cutoff HZ) or try --cutoff residual.",
+    )
 
 
 def edge_warnings(analysis) -> tuple[str, ...]:

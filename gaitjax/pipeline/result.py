@@ -11,6 +11,7 @@ from ..dynamics import BodyInertia, support_moment
 from ..dynamics.jcs import JOINTS, leg_joint_moments
 from ..kinematics import KinematicsSolution, driver_histories
 from ..kinematics.measure import frame_ranges
+from ..signal import ResidualAnalysis, WhitenessAnalysis
 
 __all__ = ["Result", "VARIANTS", "flag_warnings", "residual_summary"]
 
@@ -30,7 +31,9 @@ class Result:
     **Fields:**
     - `t` `(T,)` marker times (s).
     - `cutoff`: markers' cut-off (Hz); `force_cutoff`: the ground reaction's (Hz).
-    - `residual`: the markers' `ResidualAnalysis` (``None`` if the cut-off was given).
+    - `residual`: what chose the markers' cut-off: a `WhitenessAnalysis` (``auto``), a
+      `ResidualAnalysis` (``residual``), ``None`` if it was given (or ``dynamic``: then
+      `dynamic_curve` holds the on-plate base residual force at each cut-off tried).
     - `points`: filtered anatomical points, name → `(T, 3)` (lab, y up).
     - `ground`: side → (force `(T, 3)` N, its moment about the lab origin `(T, 3)` N·m),
       filtered, at the marker frames.
@@ -44,8 +47,8 @@ class Result:
       the run's quality checks; `landmarks`: the `Landmarks` of a lab trial (else ``None``).
     - `angles`: `(T, n_dof)` driver values for reports (rad; base positions m);
       `timings`: stage → seconds (wall clock, compilation included).
-    - `warnings`: sentences on what the run could not decide well (a residual-analysis
-      cut-off at an end of its search band) and on every frame a solve flagged (its own
+    - `warnings`: sentences on what the run could not decide well (a cut-off chosen at an end
+      of its search band or grid) and on every frame a solve flagged (its own
       check failed: docs/method.md §12; `flagged_frames`), also in `summary()` and printed by
       ``gaitjax analyze``.
     """
@@ -68,6 +71,7 @@ class Result:
     angles: np.ndarray | None = None
     timings: dict = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
+    dynamic_curve: dict | None = None
 
     @classmethod
     def of(cls, t, cutoffs, residual, points, ground, subject, solved, about, stage, warnings, landmarks=None):
@@ -157,13 +161,51 @@ class Result:
             "timings_s": dict(self.timings),
             "programs": {"cache_dir": str(programs.cache_dir()), "this_process": programs.stats()},
         }
-        if self.residual is not None:
+        out["cutoff_choice"] = self.cutoff_choice()
+        if isinstance(self.residual, ResidualAnalysis):
             out["residual_analysis"] = {
                 "search_range_hz": list(self.residual.search_range),
                 "coordinates": list(self.residual.channels),
                 "cutoff_per_coordinate_hz": np.asarray(self.residual.cutoff).ravel(),
                 "noise_rms_m": np.asarray(self.residual.noise_rms).ravel(),
             }
+        return out
+
+    @property
+    def cutoff_method(self) -> str:
+        """``"auto"``, ``"residual"``, ``"dynamic"`` or ``"fixed"``: what chose the cut-off."""
+        if self.dynamic_curve is not None:
+            return "dynamic"
+        if isinstance(self.residual, WhitenessAnalysis):
+            return "auto"
+        return "residual" if isinstance(self.residual, ResidualAnalysis) else "fixed"
+
+    def cutoff_choice(self) -> dict:
+        """For `summary.json`: which method chose the markers' cut-off, why, and its curve."""
+        method, a = self.cutoff_method, self.residual
+        out = {"method": method, "cutoff_hz": self.cutoff}
+        if method == "auto":
+            out |= {
+                "why": f"the residual of the filter is closest to white noise at this cut-off: least mean squared "
+                f"autocorrelation of the residual at lags 1–{a.lags} over the coordinates (Challis 1999)",
+                "fc_grid_hz": a.fc_grid,
+                "whiteness": a.statistic,
+                "coordinates_used": len(a.channels) - len(a.excluded),
+                "excluded_constant": list(a.excluded),
+            }
+        elif method == "residual":
+            lo, hi = a.search_range
+            out["why"] = (
+                f"Winter's residual analysis over {lo:g}–{hi:g} Hz: the largest of the coordinates' cut-offs, where "
+                "each one's residual comes down to its noise line (see residual_analysis)"
+            )
+        elif method == "dynamic":
+            out |= {
+                "why": "the least RMS on-plate base residual force over the cut-offs tried",
+                "curve": self.dynamic_curve,
+            }
+        else:
+            out["why"] = "given"
         return out
 
 

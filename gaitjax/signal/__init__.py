@@ -12,6 +12,7 @@ from .filter import (
 from .gaps import Gap, GapError, fill_gaps
 from .resample import ResampleError, resample
 from .residual import SEARCH_RANGES, ResidualAnalysis, residual_analysis, same_cutoff
+from .whiteness import WhitenessAnalysis, whiteness_cutoff
 
 __all__ = [
     "SEARCH_RANGES",
@@ -20,6 +21,7 @@ __all__ = [
     "GapError",
     "ResampleError",
     "ResidualAnalysis",
+    "WhitenessAnalysis",
     "butterworth_lowpass",
     "butterworth_lowpass_jax",
     "butterworth_sos",
@@ -30,4 +32,5 @@ __all__ = [
     "residual_rms",
     "residual_analysis",
     "same_cutoff",
+    "whiteness_cutoff",
 ]
