@@ -86,6 +86,9 @@ def test_the_choices_are_the_same_everywhere():
     assert manifest.TrialSpec.__dataclass_fields__["cutoff"].default == "auto"
     with pytest.raises(FilterError, match="needs a lab trial with both legs on plates"):
         analyze_sagittal({}, np.arange(10) / FS, {}, np.arange(10) / FS, segments=SEGMENTS, cutoff="dynamic")
+    walking = walking_example()
+    with pytest.raises(FilterError, match="needs both legs on plates .* not the sagittal model: use --cutoff auto"):
+        walking.analyze(cutoff="dynamic", model="sagittal")
 
 
 @pytest.mark.slow

@@ -67,7 +67,7 @@ def analyze_trial(
       not given are the trial averages of the anatomical points.
     - `cutoff`, `same_cutoff`, `search_range`: as in `analyze_sagittal` (the search range is
       residual analysis'; by default the paper's 2–8 Hz for walking), and ``"dynamic"``: the
-      cut-off of `DYNAMIC_GRID` with the least on-plate base residual force
+      cut-off of `dynamic_grid` with the least on-plate base residual force
       (`dynamic_cutoff`; whole-body and lower-body models, trials with plates). Without
       `same_cutoff` the plates are filtered at a quarter of their rate.
     - `max_gap`: longest marker gap (s) filled by spline; the trial is first trimmed to the
@@ -82,6 +82,11 @@ def analyze_trial(
     horizontal file axis the feet point along (`facing_axis`), z to the right.
     """
     if cutoff == "dynamic":
+        if len(subject_model(model).sides(side)) != 2:
+            raise FilterError(
+                f"--cutoff dynamic needs both legs on plates (the whole-body or lower-body model), not the {model} "
+                "model: use --cutoff auto, or residual, or a cut-off in Hz"
+            )
         options = dict(marker_map=marker_map, mass=mass, height=height, static=static, model=model, side=side)
         options |= dict(segments=segments, max_gap=max_gap, hip_centre=hip_centre, hip_trial=hip_trial)
 
@@ -145,11 +150,6 @@ def dynamic_cutoff(run, fs: float, progress=None) -> Result:
     curve = []
     for fc in grid:
         result = run(float(fc), same=False)
-        if tuple(result.sides) != ("r", "l"):
-            raise FilterError(
-                f"--cutoff dynamic needs both legs on plates (the whole-body or lower-body model), not the "
-                f"{result.subject.get('model')} model: use --cutoff auto, or residual, or a cut-off in Hz"
-            )
         measured = measured_frames(result)
         if not measured.any():
             raise FilterError(
