@@ -223,7 +223,7 @@ def test_an_edit_outside_a_programs_closure_keeps_its_entries(tmp_path, monkeypa
     (copy / "io" / "c3d.py").write_text((copy / "io" / "c3d.py").read_text() + "\n# an edit\n")
     assert digests() == before
     (copy / "kinematics" / "solve.py").write_text((copy / "kinematics" / "solve.py").read_text() + "\n# an edit\n")
-    assert all(a != b for a, b in zip(digests(), before))
+    assert all(a != b for a, b in zip(digests(), before, strict=True))
 
 
 def test_the_cache_keeps_to_its_size_by_dropping_the_least_recently_used(tmp_path, monkeypatch):
