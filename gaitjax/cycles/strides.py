@@ -68,11 +68,17 @@ def strides(events: list[Event], *, min_duration: float = 0.4, max_duration: flo
     return out
 
 
-def normalize(t, y, stride: Stride) -> np.ndarray:
-    """`y` `(T, …)` sampled at times `t` `(T,)`, over `stride` at `PERCENT`: `(101, …)`."""
+def normalize(t, y, stride: Stride | list[Stride]) -> np.ndarray:
+    """`y` `(T, …)` sampled at times `t` `(T,)`, over `stride` at `PERCENT`: `(101, …)`; over a
+    list of strides `(strides, 101, …)`, from one spline fitted once (its cost grows with `T`,
+    so a long trial's strides and channels are normalized in one fit, not one per stride)."""
     t = np.asarray(t, dtype=np.float64)
-    times = stride.start + PERCENT / 100.0 * (stride.end - stride.start)
-    return evaluate(t, not_a_knot(t, y), times)
+    many = isinstance(stride, list)
+    spans = stride if many else [stride]
+    times = np.concatenate([s.start + PERCENT / 100.0 * (s.end - s.start) for s in spans])
+    y = np.asarray(y, dtype=np.float64)
+    out = evaluate(t, not_a_knot(t, y), times).reshape((len(spans), len(PERCENT)) + y.shape[1:])
+    return out if many else out[0]
 
 
 @dataclass(frozen=True)
@@ -139,8 +145,8 @@ def gait_cycles(result, variant: str = "mass_orthogonal", **event_options) -> Ga
             driver = f"{joint}_{side}_{ANGLES[joint]}"
             if angles is not None and driver in names:
                 series[f"{joint}_{ANGLES[joint]}_angle"] = (np.degrees(angles[:, names.index(driver)]), "deg")
-        for variable, (y, unit) in series.items():
-            units[variable] = unit
-            if mine:
-                curves[(side, variable)] = np.stack([normalize(result.t, y, s) for s in mine])
+        units |= {variable: unit for variable, (_, unit) in series.items()}
+        if mine:  # every variable of the side through one spline fit
+            normalized = normalize(result.t, np.column_stack([y for y, _ in series.values()]), mine)
+            curves |= {(side, v): normalized[..., i] for i, v in enumerate(series)}
     return GaitCycles(events, found, curves, units)
