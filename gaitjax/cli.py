@@ -190,12 +190,20 @@ def _analyze(args: argparse.Namespace) -> int:
     """A lab trial through the whole-body pipeline (`gaitjax.pipeline.analyze_trial`) — the
     bundled walking trial, or `--markers`/`--forces` files — with every table, the summary and
     the plots written into `--out`; or the ISB running example (`--example isb-running`)."""
-    from gaitjax.io import read_forces, read_markers
-    from gaitjax.landmarks import guess_marker_map, load_marker_map
-    from gaitjax.pipeline import analyze_trial
-    from gaitjax.programs import wait_for_builds
-    from gaitjax.report import preload_plotting, write_outputs
+    from dataclasses import replace
 
+    from gaitjax.io import collected_warnings, read_markers
+    from gaitjax.landmarks import load_marker_map
+    from gaitjax.pipeline import analyze_trial
+    from gaitjax.pipeline.inputs import read_lab_files
+    from gaitjax.programs import wait_for_builds
+    from gaitjax.report import check_output, preload_plotting, write_outputs
+
+    try:  # before any work: a folder that cannot be written loses nothing
+        check_output(args.out)
+    except ValueError as e:
+        print(f"gaitjax {args.command}: {e}", file=sys.stderr)
+        return 2
     example = args.example or (None if args.markers else "walking")
     if example == "isb-running":
         return _analyze_isb(args)
@@ -203,47 +211,58 @@ def _analyze(args: argparse.Namespace) -> int:
     # matplotlib's import once the programs are loaded (~1 s; or while they still compile)
     plotting = partial(preload_plotting, after=partial(wait_for_builds, timeout=1.5))
     try:
-        if example == "walking":
-            from gaitjax.examples import walking_example
+        with collected_warnings() as noted:
+            if example == "walking":
+                from gaitjax.examples import walking_example
 
-            ex = walking_example()
-            markers, plates, static = ex.markers, ex.plates, ex.static
-            marker_map = load_marker_map(args.marker_map or ex.marker_map)
-            mass, height = args.mass or ex.mass, args.height or ex.height
-            print(
-                f"OpenSim subject01 walk1 (Gait2354 example): {len(markers.t)} frames at {markers.rate:g} Hz, "
-                f"{len(markers.names)} markers, static trial, {mass:g} kg, {height:g} m"
+                ex = walking_example()
+                markers, plates, static = ex.markers, ex.plates, ex.static
+                marker_map = load_marker_map(args.marker_map or ex.marker_map)
+                mass, height = args.mass or ex.mass, args.height or ex.height
+                hip_trial = read_markers(args.hip_trial, args.up, args.units) if args.hip_trial else None
+                print(
+                    f"OpenSim subject01 walk1 (Gait2354 example): {len(markers.t)} frames at {markers.rate:g} Hz, "
+                    f"{len(markers.names)} markers, static trial, {mass:g} kg, {height:g} m"
+                )
+                model = args.model
+                if model is None:
+                    from gaitjax.pipeline import default_model
+
+                    model, why = default_model(marker_map)
+                    print(f"model: {model} ({why}; --model chooses another)")
+            else:
+                if not args.forces:
+                    raise ValueError("--markers needs --forces too")
+                files = read_lab_files(
+                    args.markers,
+                    args.forces,
+                    static=args.static,
+                    hip_trial=args.hip_trial,
+                    marker_map=args.marker_map,
+                    model=args.model,
+                    up=args.up,
+                    units=args.units,
+                )
+                markers, plates, static, hip_trial, marker_map, model = files[:6]
+                for note in files.notes:
+                    print(note)
+                mass, height = _subject_size(args, markers)
+            result = analyze_trial(
+                markers,
+                plates,
+                marker_map=marker_map,
+                static=static,
+                mass=mass,
+                height=height,
+                model=model,
+                side=args.side,
+                segments=args.segments,
+                cutoff=args.cutoff,
+                hip_centre=args.hip_centre,
+                hip_trial=hip_trial,
+                progress=_progress(start, first=plotting),  # the programs are being built by then
             )
-        else:
-            if not args.forces:
-                raise ValueError("--markers needs --forces too")
-            markers = read_markers(args.markers, args.up)
-            plates = read_forces(args.forces, args.up or markers.up.lstrip("+-"))
-            static = read_markers(args.static, args.up) if args.static else None
-            marker_map = load_marker_map(args.marker_map) if args.marker_map else guess_marker_map(markers)
-            mass, height = _subject_size(args, markers)
-        hip_trial = read_markers(args.hip_trial, args.up) if args.hip_trial else None
-        model = args.model
-        if model is None:
-            from gaitjax.pipeline import default_model
-
-            model, why = default_model(marker_map)
-            print(f"model: {model} ({why}; --model chooses another)")
-        result = analyze_trial(
-            markers,
-            plates,
-            marker_map=marker_map,
-            static=static,
-            mass=mass,
-            height=height,
-            model=model,
-            side=args.side,
-            segments=args.segments,
-            cutoff=args.cutoff,
-            hip_centre=args.hip_centre,
-            hip_trial=hip_trial,
-            progress=_progress(start, first=plotting),  # the programs are being built by then
-        )
+        result = replace(result, warnings=tuple(noted) + result.warnings)
         for note in result.subject["marker_map_notes"]:
             print(f"marker map: {note}")
         fit = None
@@ -252,9 +271,9 @@ def _analyze(args: argparse.Namespace) -> int:
 
             before = result.summary()["base_residuals"]["mass_orthogonal"]
             result, fit = fit_subject(result, steps=args.fit_steps, progress=_progress(start))
-        paths = write_outputs(result, args.out, fit=fit)
-    except (ValueError, KeyError, RuntimeError) as e:  # every gaitjax input error is one of these
-        print(f"gaitjax analyze: {e}", file=sys.stderr)
+        paths = write_outputs(result, args.out, fit=fit, progress=_progress(start))
+    except (ValueError, KeyError, RuntimeError, OSError) as e:  # every gaitjax input error is one of these
+        print(f"gaitjax {args.command}: {_one_line(e)}", file=sys.stderr)
         return 2
     s = result.summary()
     c = s["checks"]
@@ -290,6 +309,13 @@ def _analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+def _one_line(e: Exception) -> str:
+    """An error as one line: its message (an `OSError` with its file), or its type's name."""
+    if isinstance(e, OSError) and e.filename and e.strerror:
+        return f"{e.filename}: {e.strerror}"
+    return " ".join(str(e).split()) or type(e).__name__
+
+
 def _subject_size(args: argparse.Namespace, markers) -> tuple[float, float]:
     """`--mass` (kg) and `--height` (m), else the subject measurements the marker file records
     (a C3D's PROCESSING:Bodymass, kg, and PROCESSING:Height, mm), said so."""
@@ -316,9 +342,12 @@ def _batch(args: argparse.Namespace) -> int:
     from gaitjax import batch
 
     start = time.perf_counter()
+    from gaitjax.io import check_output_folder
+
     try:
         manifest = batch.load_manifest(args.manifest)
-    except batch.ManifestError as e:
+        check_output_folder(args.out)
+    except ValueError as e:  # a ManifestError, an OutputError
         print(f"gaitjax batch: {e}", file=sys.stderr)
         return 2
     client = None
@@ -392,7 +421,16 @@ def _analyze_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--mass", type=float, help="subject mass, kg")
     parser.add_argument("--height", type=float, help="subject height, m")
-    parser.add_argument("--up", choices=["y", "z"], help="vertical axis of the files (C3D: read from the file)")
+    parser.add_argument(
+        "--up",
+        choices=["y", "z"],
+        help="vertical axis of every file (default: a C3D's own, an OpenSim .mot's y, else the marker map's up, else y)",
+    )
+    parser.add_argument(
+        "--units",
+        choices=["mm", "cm", "m"],
+        help="length unit of marker files whose header declares none (TRC Units, CSV [unit], C3D POINT:UNITS)",
+    )
     parser.add_argument("--out", required=True, help="directory to write the results into")
     parser.add_argument(
         "--cutoff",

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import csv
 import gc
+import io
 import os
 import threading
 from collections.abc import Callable
@@ -45,12 +46,12 @@ from pathlib import Path
 import numpy as np
 
 from .cycles import ANGLES, MOMENTS, PERCENT, GaitCycles, gait_cycles
-from .io import write_csv, write_json_summary, write_sto
+from .io import check_output_folder, replaced_folder, table_rows, write_csv, write_json_summary, write_sto
 from .io.trial import Table
 from .kinematics import driver_histories
 from .pipeline import VARIANTS, Result
 
-__all__ = ["plot_cycles", "preload_plotting", "write_outputs"]
+__all__ = ["OUTPUT_NAMES", "check_output", "plot_cycles", "preload_plotting", "write_outputs"]
 
 _LABELS = {
     "mass_orthogonal": "consistent, mass-orthogonal",
@@ -106,6 +107,40 @@ def _kinematics_table(result: Result) -> Table:
     return _table(cols)
 
 
+OUTPUT_NAMES = frozenset(
+    {
+        "moments.csv",
+        "moments.sto",
+        "moments_nonconsistent.csv",
+        "moments_consistent_positions.csv",
+        "moments_consistent.csv",
+        "moments_jcs.csv",
+        "reactions.csv",
+        "residuals.csv",
+        "kinematics.csv",
+        "kinematics.sto",
+        "summary.json",
+        "events.csv",
+        "cycles.csv",
+        "cycles.png",
+        "moments.png",
+        "residuals.png",
+        "constraints.png",
+        "fit.json",
+        "fit.png",
+        "status.json",  # a cohort's trial (`gaitjax.batch`)
+    }
+)
+"""Every name `write_outputs` (or a cohort, for its trials) may write into an output folder."""
+
+
+def check_output(out, what: str = "--out") -> Path:
+    """`out` as an absolute path, after refusing one `write_outputs` could not write whole
+    (`gaitjax.io.check_output_folder`: a file, not writable, or a folder holding files other
+    than a run's outputs); call it before the analysis."""
+    return check_output_folder(out, what=what, owned=OUTPUT_NAMES)
+
+
 def write_outputs(
     result: Result,
     out,
@@ -114,17 +149,29 @@ def write_outputs(
     fit=None,
     subject: str = "subject",
     trial: str | None = None,
+    extra: Callable[[Path], dict[str, str]] | None = None,
+    progress: Callable[[str], object] | None = None,
 ) -> list[str]:
-    """Write every table, `summary.json` and the plots of `result` into directory `out`.
+    """Write every table, `summary.json` and the plots of `result` into directory `out`, whole:
+    into a temporary folder beside it, which then replaces `out` (`gaitjax.io.replaced_folder`;
+    a previous run's files do not stay, and a failure leaves `out` as it was).
 
     `truth`: optional ``hip``/``knee``/``ankle`` `(T,)` moments of the first side, drawn too.
     `subject`, `trial`: the names in `cycles.csv` (default trial: the marker file's name).
     `fit`: a `gaitjax.fitting.SubjectFit` (then `result` is the fitted one): adds `fit.json`
     (parameters before and after, objective history, each term's share, base residuals before
     and after) and `fit.png` (the objective's history).
+    `extra`: called with the (temporary) folder once every file is in it, returns more files
+    to write there, name (of `OUTPUT_NAMES`) → text: a cohort's ``status.json``.
+    `progress`: called with each group of files' name as it starts (tables, cycles, plots).
     **Returns:** the paths written."""
-    with _older_objects_frozen():
-        return _write_outputs(result, out, truth, fit, subject, trial)
+    final = check_output(out, "the output folder")
+    with _older_objects_frozen(), replaced_folder(final) as tmp:
+        paths = _write_outputs(result, tmp, truth, fit, subject, trial, progress or (lambda stage: None))
+        for name, text in (extra(tmp) if extra is not None else {}).items():
+            (tmp / name).write_text(text, encoding="utf-8")
+            paths.append(str(tmp / name))
+    return [str(final / Path(p).name) for p in paths]
 
 
 @contextmanager
@@ -143,17 +190,23 @@ def _older_objects_frozen():
         gc.unfreeze()
 
 
-def _write_outputs(result: Result, out, truth, fit, subject: str, trial: str | None) -> list[str]:
-    os.makedirs(out, exist_ok=True)
+def _write_outputs(result: Result, out, truth, fit, subject: str, trial: str | None, progress) -> list[str]:
     paths: list[str] = []
 
     def path(name: str) -> str:
         paths.append(os.path.join(out, name))
         return paths[-1]
 
+    progress("write_tables")
     moments = _moments_table(result, "mass_orthogonal")
-    write_csv(path("moments.csv"), moments)
-    write_sto(path("moments.sto"), moments, name="gaitjax net joint moments (mass-orthogonal)")
+    rows = table_rows(moments.values)  # once for the CSV and the storage file
+    write_csv(path("moments.csv"), moments, rows=rows)
+    write_sto(
+        path("moments.sto"),
+        moments,
+        name="gaitjax net joint moments (mass-orthogonal)",
+        rows=rows.replace(",", "\t"),
+    )
     write_csv(path("moments_nonconsistent.csv"), _moments_table(result, "nonconsistent"))
     write_csv(path("moments_consistent_positions.csv"), _moments_table(result, "consistent_positions"))
     write_csv(path("moments_consistent.csv"), _moments_table(result, "consistent"))
@@ -182,19 +235,22 @@ def _write_outputs(result: Result, out, truth, fit, subject: str, trial: str | N
         cols[f"dynamics_residual_{v}"] = (d.residual, None)
     write_csv(path("residuals.csv"), _table(cols))
     kinematics = _kinematics_table(result)
-    write_csv(path("kinematics.csv"), kinematics)
+    rows = table_rows(kinematics.values)
+    write_csv(path("kinematics.csv"), kinematics, rows=rows)
     write_sto(
-        path("kinematics.sto"), kinematics, name="gaitjax consistent kinematics", in_degrees=result.angles is not None
+        path("kinematics.sto"),
+        kinematics,
+        name="gaitjax consistent kinematics",
+        in_degrees=result.angles is not None,
+        rows=rows.replace(",", "\t"),
     )
+    progress("write_gait_cycles")
     cycles = gait_cycles(result)
     write_json_summary(path("summary.json"), result.summary() | {"gait_cycle": cycles.summary()})
     _write_events(path("events.csv"), cycles)
     trial = trial or Path(str(result.subject.get("markers") or "trial")).stem
-    _write_rows(
-        path("cycles.csv"),
-        ("subject", "trial", "side", "stride", "percent", "variable", "value"),
-        cycles.rows(subject, trial),
-    )
+    _write_cycles(path("cycles.csv"), cycles, subject, trial)
+    progress("write_plots")
     plot_cycles(cycles, path("cycles.png"))
     _plot_moments(result, path("moments.png"), truth)
     _plot_residuals(result, path("residuals.png"))
@@ -205,11 +261,20 @@ def _write_outputs(result: Result, out, truth, fit, subject: str, trial: str | N
     return paths
 
 
-def _write_rows(path: str, header, rows) -> None:
+def _write_cycles(path: str, cycles: GaitCycles, subject: str, trial: str) -> None:
+    """`cycles.csv`, the rows of `GaitCycles.rows`, a stride's 101 lines at a time."""
+    header = ("subject", "trial", "side", "stride", "percent", "variable", "value")
     with open(path, "w", newline="", encoding="utf-8") as fh:
         writer = csv.writer(fh)
         writer.writerow(header)
-        writer.writerows([*row[:-1], f"{row[-1]:.12g}"] for row in rows)
+        for (side, variable), curves in cycles.curves.items():
+            numbers = [s.number for s in cycles.strides if s.side == side]
+            for number, curve in zip(numbers, curves, strict=True):
+                fields = io.StringIO()
+                csv.writer(fields).writerow((subject, trial, side, number, ""))  # quoted as csv would
+                head = fields.getvalue().removesuffix("\r\n")
+                lines = [f"{p},{variable},%.12g\r\n" % v for p, v in zip(PERCENT.tolist(), curve.tolist(), strict=True)]
+                fh.write(head + head.join(lines))
 
 
 def _write_events(path: str, cycles: GaitCycles) -> None:

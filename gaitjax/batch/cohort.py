@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..cycles import PERCENT, GaitCycles, Stride
+from ..io import replaced_folder
 from ..report import plot_cycles
 
 __all__ = ["read_cycles", "write_cohort"]
@@ -27,9 +28,13 @@ _UNITS = {"_per_kg": "N·m/kg", "_moment": "N·m", "_angle": "deg"}
 
 
 def write_cohort(out: Path, rows) -> None:
-    """Write ``out/cohort/`` from the trials' rows and their output folders."""
-    folder = Path(out) / "cohort"
-    folder.mkdir(parents=True, exist_ok=True)
+    """Write ``out/cohort/`` from the trials' rows and their output folders, whole (a temporary
+    folder renamed onto it)."""
+    with replaced_folder(Path(out) / "cohort") as folder:
+        _write_cohort(folder, Path(out), rows)
+
+
+def _write_cohort(folder: Path, out: Path, rows) -> None:
     columns = list(dict.fromkeys(k for row in rows for k in row))
     with open(folder / "summary.csv", "w", newline="", encoding="utf-8") as fh:
         writer = csv.DictWriter(fh, columns)

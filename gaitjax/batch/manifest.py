@@ -2,8 +2,11 @@
 
 ```toml
 [defaults]                      # optional: for every trial unless it says otherwise
-model = "whole-body"            # or "lower-body", or "sagittal" (then also side = "r" | "l")
+model = "whole-body"            # or "lower-body", or "sagittal" (then also side = "r" | "l");
+                                # default: the model the marker map is for, as gaitjax analyze picks
 cutoff = "residual"             # or a frequency in Hz
+up = "z"                        # optional: the files' vertical axis, as gaitjax analyze --up
+units = "mm"                    # optional: for marker files whose header declares none
 
 [subjects.S01]
 mass = 72.6                     # kg (required)
@@ -18,8 +21,9 @@ forces = "S01/walk1_grf.mot"    # .c3d, .mot (+ its .xml) or .csv (required)
 ```
 
 Paths are relative to the manifest's folder. `load_manifest` refuses, before any work starts,
-unknown keys, missing or ill-typed values, names that cannot be folder names, and files that
-do not exist — naming the manifest's line.
+unknown keys, missing or ill-typed values, names that cannot be folder names, files that do
+not exist and marker maps that are neither a bundled map's name nor a valid TOML map — naming
+the manifest's line.
 """
 
 from __future__ import annotations
@@ -32,7 +36,15 @@ from pathlib import Path
 __all__ = ["Manifest", "ManifestError", "TrialSpec", "load_manifest"]
 
 _SUBJECT_KEYS = {"mass": float, "height": float, "static": Path, "marker_map": str, "segments": Path, "trials": dict}
-_TRIAL_KEYS = {"markers": Path, "forces": Path, "model": str, "side": str, "cutoff": (str, float), "up": str}
+_TRIAL_KEYS = {
+    "markers": Path,
+    "forces": Path,
+    "model": str,
+    "side": str,
+    "cutoff": (str, float),
+    "up": str,
+    "units": str,
+}
 _MODELS = ("whole-body", "lower-body", "sagittal")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
@@ -54,10 +66,11 @@ class TrialSpec:
     static: Path | None = None
     marker_map: str | None = None
     segments: Path | None = None
-    model: str = "whole-body"
+    model: str | None = None
     side: str = "r"
     cutoff: str | float = "residual"
     up: str | None = None
+    units: str | None = None
 
     @property
     def name(self) -> str:
@@ -83,6 +96,10 @@ def load_manifest(path) -> Manifest:
         text = path.read_text(encoding="utf-8")
     except OSError as e:
         raise ManifestError(f"{path}: cannot read the manifest ({e.strerror or e})") from None
+    except UnicodeDecodeError as e:
+        raise ManifestError(
+            f"{path}: not UTF-8 text (byte {e.start}: {e.reason}); a manifest is a TOML text file"
+        ) from None
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:  # names the line and column itself (duplicate tables too)
@@ -121,16 +138,21 @@ def load_manifest(path) -> Manifest:
             for key in ("markers", "forces"):
                 if key not in trial:
                     raise where.error(theader, None, f"trial {subject}/{name} has no {key} file")
-            if trial.get("model", "whole-body") not in _MODELS:
+            if trial.get("model", _MODELS[0]) not in _MODELS:
                 raise where.error(theader, "model", f"model must be one of {_MODELS}, got {trial['model']!r}")
             if trial.get("side", "r") not in ("r", "l"):
                 raise where.error(theader, "side", f"side must be 'r' or 'l', got {trial['side']!r}")
+            for key, allowed in (("up", ("y", "z")), ("units", ("mm", "cm", "m"))):
+                if trial.get(key, allowed[0]) not in allowed:
+                    raise where.error(theader, key, f"{key} must be one of {allowed}, got {trial[key]!r}")
             files = {k: _existing(root, spec.get(k), header, k, where) for k in ("static", "segments")}
             files |= {k: _existing(root, trial[k], theader, k, where) for k in ("markers", "forces")}
             marker_map = spec.get("marker_map")
             if marker_map is not None and marker_map.endswith(".toml"):
                 marker_map = str(_existing(root, marker_map, header, "marker_map", where))
-            options = {k: trial[k] for k in ("model", "side", "cutoff", "up") if k in trial}
+            if marker_map is not None:
+                _check_map(marker_map, header, where)
+            options = {k: trial[k] for k in ("model", "side", "cutoff", "up", "units") if k in trial}
             trials.append(
                 TrialSpec(
                     subject,
@@ -143,6 +165,16 @@ def load_manifest(path) -> Manifest:
                 )
             )
     return Manifest(path, tuple(trials))
+
+
+def _check_map(marker_map: str, header: str, where: _Locator) -> None:
+    """Refuse a marker map that is neither a bundled map's name nor a TOML map that parses."""
+    from ..landmarks import MarkerMapError, load_marker_map
+
+    try:
+        load_marker_map(marker_map)
+    except (MarkerMapError, OSError, ValueError) as e:
+        raise where.error(header, "marker_map", str(e)) from None
 
 
 def _section(table: dict, allowed: dict, header: str, where: _Locator) -> dict:

@@ -3,9 +3,10 @@ the other in this process or spread over the workers of a Dask cluster, then the
 tables and plots.
 
 Each trial's outputs go to ``OUT/<subject>/<trial>/`` exactly as ``gaitjax analyze`` writes
-them: into a temporary folder first, renamed when whole, so a folder that exists is complete
-and a rerun skips it. A trial that fails is recorded with its error (in ``OUT/cohort/
-summary.csv``) and the others go on. On Dask every worker is a process that loads or compiles
+them: into a temporary folder first, renamed when whole, so a folder that exists is complete,
+and a rerun skips it while its inputs are those its ``status.json`` records (`input_digest`:
+the files' contents, the subject, the options, gaitjax's version). A trial that fails is
+recorded with its error (in ``OUT/cohort/summary.csv``) and the others go on. On Dask every worker is a process that loads or compiles
 each program once and reuses it for all the trials it gets (the on-disk program cache is
 shared); a trial whose worker dies is retried once on another (`local_client` sets the
 scheduler's ``distributed.scheduler.allowed-failures`` to 1; set it so on a scheduler of your
@@ -14,22 +15,23 @@ own), and a trial lost twice is recorded as failed.
 
 from __future__ import annotations
 
+import hashlib
 import json
-import os
 import shutil
 import time
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from importlib import metadata
 from pathlib import Path
 
-from ..io import read_forces, read_markers
-from ..landmarks import guess_marker_map, load_marker_map
+from ..io import check_output_folder, collected_warnings
 from ..pipeline import analyze_trial
+from ..pipeline.inputs import read_lab_files
 from ..report import write_outputs
 from .cohort import write_cohort
 from .manifest import Manifest, TrialSpec, load_manifest
 
-__all__ = ["Cohort", "analyze_spec", "local_client", "run"]
+__all__ = ["Cohort", "analyze_spec", "input_digest", "local_client", "run"]
 
 STATUS_FILE = "status.json"  # per trial: what `run` needs to rebuild its summary row
 
@@ -53,8 +55,8 @@ def run(manifest, out, *, client=None, progress: bool = True) -> Cohort:
     `client` (``distributed.Client``) on its workers, else here, one after the other.
     **Returns:** the `Cohort` (also written: ``out/cohort/summary.csv``, ``cycles.csv``, plots)."""
     manifest = manifest if isinstance(manifest, Manifest) else load_manifest(manifest)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = check_output_folder(out, what="the cohort's output folder")
+    out.mkdir(exist_ok=True)
     done = {spec.name: _finished(out, spec) for spec in manifest.trials}
     todo = [spec for spec in manifest.trials if done[spec.name] is None]
     bar = _Progress(len(manifest.trials), len(manifest.trials) - len(todo), enabled=progress)
@@ -119,23 +121,24 @@ def analyze_spec(spec: TrialSpec, out: str) -> dict:
     row (status ``failed`` with the error message instead of raising)."""
     final = Path(out) / spec.subject / spec.trial
     _remove_partial(out, spec)  # left by a worker that died on this trial
-    tmp = final.with_name(f".{spec.trial}.tmp-{os.getpid()}")
     start = time.perf_counter()
     try:
-        result = _analyze(spec)
-        shutil.rmtree(tmp, ignore_errors=True)
-        write_outputs(result, tmp, subject=spec.subject, trial=spec.trial)
-        summary = json.loads((tmp / "summary.json").read_text())
-        row = _row(spec, "ok", "", summary, seconds=time.perf_counter() - start)
-        (tmp / STATUS_FILE).write_text(json.dumps(row, indent=1))
-        shutil.rmtree(final, ignore_errors=True)
-        os.replace(tmp, final)
+        inputs = input_digest(spec)
+        with collected_warnings() as noted:
+            result = _analyze(spec)
+        result = replace(result, warnings=tuple(noted) + result.warnings)
+        row = {}
+
+        def status(folder: Path) -> dict[str, str]:
+            summary = json.loads((folder / "summary.json").read_text())
+            row.update(_row(spec, "ok", "", summary, seconds=time.perf_counter() - start, inputs=inputs))
+            return {STATUS_FILE: json.dumps(row, indent=1)}
+
+        write_outputs(result, final, subject=spec.subject, trial=spec.trial, extra=status)
         return row
     except (ValueError, KeyError, RuntimeError, OSError) as e:  # gaitjax's input errors, files
-        shutil.rmtree(tmp, ignore_errors=True)
         return _row(spec, "failed", f"{type(e).__name__}: {e}", seconds=time.perf_counter() - start)
     except Exception as e:  # noqa: BLE001  (a bug: say where, keep the cohort going)
-        shutil.rmtree(tmp, ignore_errors=True)
         where = traceback.extract_tb(e.__traceback__)[-1]
         return _row(
             spec,
@@ -145,25 +148,66 @@ def analyze_spec(spec: TrialSpec, out: str) -> dict:
         )
 
 
+def input_digest(spec: TrialSpec) -> str:
+    """A SHA-256 of everything a trial's outputs depend on: the contents of its files (markers,
+    forces and a ``.mot``'s ``.xml``, static trial, segments, a marker map's TOML), the subject's
+    mass and height, the options (model, side, cut-off, axes, units, map) and gaitjax's version.
+    A trial is complete only for the digest its ``status.json`` records."""
+    files = {k: getattr(spec, k) for k in ("markers", "forces", "static", "segments")}
+    if spec.forces.suffix.lower() == ".mot":
+        files["forces_xml"] = spec.forces.with_suffix(".xml")
+    if spec.marker_map and spec.marker_map.endswith(".toml"):
+        files["marker_map"] = Path(spec.marker_map)
+    what = {
+        "files": {k: _file_digest(p) for k, p in files.items() if p is not None},
+        "subject": {"mass": spec.mass, "height": spec.height},
+        "options": {k: getattr(spec, k) for k in ("model", "side", "cutoff", "up", "units", "marker_map")},
+        "gaitjax": _version(),
+    }
+    return hashlib.sha256(json.dumps(what, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _file_digest(path: Path) -> str:
+    try:
+        with open(path, "rb") as fh:
+            return hashlib.file_digest(fh, "sha256").hexdigest()
+    except OSError:
+        return "missing"
+
+
+def _version() -> str:
+    try:
+        return metadata.version("gaitjax")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
 def _remove_partial(out, spec: TrialSpec) -> None:
-    """Remove the temporary folders ``.<trial>.tmp-<pid>`` of this trial's unfinished attempts."""
-    for partial in (Path(out) / spec.subject).glob(f".{spec.trial}.tmp-*"):
-        shutil.rmtree(partial, ignore_errors=True)
+    """Remove the temporary folders ``.<trial>.tmp-<pid>`` (and ``.old-<pid>``) of this trial's
+    unfinished attempts."""
+    for pattern in (f".{spec.trial}.tmp-*", f".{spec.trial}.old-*"):
+        for partial in (Path(out) / spec.subject).glob(pattern):
+            shutil.rmtree(partial, ignore_errors=True)
 
 
 def _analyze(spec: TrialSpec):
-    markers = read_markers(spec.markers, spec.up)
-    plates = read_forces(spec.forces, spec.up or markers.up.lstrip("+-"))
-    static = read_markers(spec.static, spec.up) if spec.static else None
-    marker_map = load_marker_map(spec.marker_map) if spec.marker_map else guess_marker_map(markers)
+    files = read_lab_files(
+        spec.markers,
+        spec.forces,
+        static=spec.static,
+        marker_map=spec.marker_map,
+        model=spec.model,
+        up=spec.up,
+        units=spec.units,
+    )
     return analyze_trial(
-        markers,
-        plates,
-        marker_map=marker_map,
-        static=static,
+        files.markers,
+        files.plates,
+        marker_map=files.marker_map,
+        static=files.static,
         mass=spec.mass,
         height=spec.height,
-        model=spec.model,
+        model=files.model,
         side=spec.side,
         segments=spec.segments,
         cutoff=spec.cutoff,
@@ -171,16 +215,19 @@ def _analyze(spec: TrialSpec):
 
 
 def _finished(out: Path, spec: TrialSpec) -> dict | None:
-    """The row of a trial whose outputs are complete from an earlier run, else ``None``."""
+    """The row of a trial whose outputs are complete from an earlier run on the same inputs
+    (`input_digest`), else ``None``."""
     status = out / spec.subject / spec.trial / STATUS_FILE
     try:
         row = json.loads(status.read_text())
     except (OSError, ValueError):
         return None
-    return row if row.get("status") == "ok" else None
+    return row if row.get("status") == "ok" and row.get("inputs") == input_digest(spec) else None
 
 
-def _row(spec: TrialSpec, status: str, error: str, summary: dict | None = None, seconds: float = 0.0) -> dict:
+def _row(
+    spec: TrialSpec, status: str, error: str, summary: dict | None = None, seconds: float = 0.0, inputs: str = ""
+) -> dict:
     """The trial's ``summary.csv`` row: what, its status, and the numbers of its summary."""
     row = {
         "subject": spec.subject,
@@ -192,6 +239,7 @@ def _row(spec: TrialSpec, status: str, error: str, summary: dict | None = None, 
     }
     if summary is None:
         return row
+    row["inputs"] = inputs
     checks, base = summary["checks"], summary["base_residuals"]["mass_orthogonal"]
     row |= {
         "frames": summary["frames"],

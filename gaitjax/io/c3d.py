@@ -262,13 +262,14 @@ def _layout(raw: bytes, source: str) -> int:
     return frames
 
 
-def read_c3d(path, *, up: str | None = None, threshold: float = 20.0) -> C3dTrial:
+def read_c3d(path, *, up: str | None = None, threshold: float = 20.0, units: str | None = None) -> C3dTrial:
     """Read a C3D file's markers, analog channels and force plates (SI units, lab axes).
 
     **Arguments:**
     - `path`: the file.
     - `up`: the lab's signed up axis; by default POINT:Y_SCREEN, else the plates' normal.
     - `threshold`: contact threshold on the plates' vertical force (N).
+    - `units`: the length unit (``"mm"``, ``"m"``, ``"cm"``), only if POINT:UNITS is missing.
 
     **Returns:** a `C3dTrial`. Damaged or truncated files, rates that are not positive, infinite or
     absurd coordinates (beyond a kilometre) and channels, and implausible plate parameters raise a
@@ -290,8 +291,11 @@ def read_c3d(path, *, up: str | None = None, threshold: float = 20.0) -> C3dTria
             f"{source}: ezc3d read {pts.shape[2]} frames where POINT:FRAMES declares {frames}; a C3D file "
             "needs at least one frame, and these counts must agree."
         )
-    units = _text(params, "POINT", "UNITS", source)
-    scale = length_scale(units[0] if units else None, source, "POINT:UNITS")
+    declared = _text(params, "POINT", "UNITS", source)
+    if declared and declared[0].strip() and units and declared[0].strip().lower() != units.lower():
+        raise UnitsError(f"{source}: POINT:UNITS says {declared[0]} but units={units!r} was passed.")
+    units = (declared[0],) if declared and declared[0].strip() else (units,)
+    scale = length_scale(units[0], source, "POINT:UNITS")
     rate = check_rate(header["points"]["frame_rate"], source, "POINT:RATE")
     first = int(header["points"]["first_frame"])
     labels = _text(params, "POINT", "LABELS", source)
@@ -320,12 +324,15 @@ def read_c3d(path, *, up: str | None = None, threshold: float = 20.0) -> C3dTria
     if up is None and screen and screen[0].strip():
         up = screen[0]
         if up.strip().lower().lstrip("+-") not in ("x", "y", "z"):
-            raise DataFileError(f"{source}: POINT:Y_SCREEN is {up!r}, not a signed axis; pass up='+z' (or '+y').")
+            raise DataFileError(
+                f"{source}: POINT:Y_SCREEN is {up!r}, not a signed axis; pass up='+z' (or '+y'; gaitjax analyze: --up z)."
+            )
     geometry = _plate_geometry(params, source, scale)
     if up is None:
         if not geometry:
             raise DataFileError(
-                f"{source}: no POINT:Y_SCREEN and no force plates tell which axis is up; pass up='+z' (or '+y')."
+                f"{source}: no POINT:Y_SCREEN and no force plates tell which axis is up; pass up='+z' (or '+y'; "
+                "gaitjax analyze: --up z)."
             )
         normal = -geometry[0][1][:, 2]
         up = ("+" if normal[np.argmax(np.abs(normal))] > 0 else "-") + "xyz"[int(np.argmax(np.abs(normal)))]
@@ -482,7 +489,7 @@ def _plate(i, params, analogs, geom, scale, up, threshold, units) -> ForcePlate:
     if abs(rot[:, 2] @ u) < 0.999:
         raise ForcePlateError(
             f"{source}: plate {number}'s surface (from CORNERS) is not level with the up axis {up}; "
-            "check CORNERS or pass up=."
+            "check CORNERS or pass up= (gaitjax analyze: --up y|z)."
         )
     centre = corners.mean(0)
     f_lab = force @ rot.T

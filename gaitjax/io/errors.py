@@ -4,6 +4,10 @@ Every message names the file, the marker or channel and the frames concerned, an
 change or pass.
 """
 
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 
 class DataFileError(ValueError):
     """A data file cannot be read or written as asked (format, header, columns)."""
@@ -28,13 +32,45 @@ class ForcePlateError(DataFileError):
     """Force-plate parameters or channels are missing, unsupported or implausible."""
 
 
+class AxesError(DataFileError):
+    """A trial's points contradict the vertical axis its files were read with."""
+
+
 class AssignmentError(DataFileError):
     """A plate's contact cannot be assigned to a foot."""
 
 
-class PlateNotTouchedWarning(UserWarning):
+class OutputError(ValueError):
+    """An output folder cannot be written (a file, not writable, holding other files)."""
+
+
+class DataWarning(UserWarning):
+    """Something in the input was handled in a way the user should know of."""
+
+
+class PlateNotTouchedWarning(DataWarning):
     """A force plate never carries more than the contact threshold; it is left out."""
 
 
-class RateWarning(UserWarning):
+class RateWarning(DataWarning):
     """Two sampling rates are not integer multiples of each other."""
+
+
+class EdgeWarning(DataWarning):
+    """A force file ends (or starts) less than half a plate sample inside the marker frames; its
+    edge sample is held there."""
+
+
+@contextmanager
+def collected_warnings() -> Iterator[list[str]]:
+    """Collect the `DataWarning`s raised in the block as sentences (in the list yielded) instead
+    of Python's warning printout, for `Result.warnings` and one clean line each."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", DataWarning)
+        said: list[str] = []
+        yield said
+    for w in caught:
+        if issubclass(w.category, DataWarning):
+            said.append(str(w.message))
+        else:  # anything else as Python would have shown it
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)

@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import DataFileError, TimeBaseError
-from .trial import MAX_FORCE, MAX_LENGTH, GroundReactions, Table, check_rate, check_values, read_text
+from .tables import table_rows
+from .trial import MAX_FORCE, MAX_LENGTH, GroundReactions, Table, axis_vector, check_rate, check_values, read_text
 
 __all__ = ["read_grf_mot", "read_sto", "write_grf_mot", "write_sto"]
 
@@ -90,8 +91,11 @@ def read_sto(path) -> Table:
     return Table(names, (None,) * len(names), values, source, tuple(header))
 
 
-def write_sto(path, table: Table, *, name: str | None = None, in_degrees: bool = False) -> None:
-    """Write a `Table` whose first column is `time` as an OpenSim storage file."""
+def write_sto(
+    path, table: Table, *, name: str | None = None, in_degrees: bool = False, rows: str | None = None
+) -> None:
+    """Write a `Table` whose first column is `time` as an OpenSim storage file; `rows`: its
+    values already formatted, tab-separated (`gaitjax.io.tables.table_rows`)."""
     if not table.names or table.names[0] != "time":
         raise DataFileError(f"{path}: the first column must be 'time', not {table.names[:1]}.")
     n, c = table.values.shape
@@ -106,7 +110,7 @@ def write_sto(path, table: Table, *, name: str | None = None, in_degrees: bool =
     ]
     with open(path, "w", encoding="utf-8", newline="\n") as fh:
         fh.write("\n".join(head) + "\n")
-        np.savetxt(fh, table.values, fmt="%.12g", delimiter="\t")
+        fh.write(table_rows(table.values, "\t") if rows is None else rows)
 
 
 def _clock(t: np.ndarray, source: str) -> tuple[np.ndarray, float]:
@@ -118,16 +122,20 @@ def _clock(t: np.ndarray, source: str) -> tuple[np.ndarray, float]:
     return (grid if np.all(np.abs(t - grid) <= 0.1 / rate) else t), rate
 
 
-def read_grf_mot(path, external_loads=None, *, threshold: float = 20.0) -> dict[str, GroundReactions]:
+def read_grf_mot(
+    path, external_loads=None, *, threshold: float = 20.0, up: str = "+y"
+) -> dict[str, GroundReactions]:
     """Read a ground-reaction `.mot` into per-foot `GroundReactions`, named by its `.xml`.
 
     **Arguments:**
     - `path`: the `.mot` file.
     - `external_loads`: its OpenSim ExternalLoads `.xml`; by default the same name with `.xml`.
-    - `threshold`: contact threshold on the vertical (y) force (N); outside contact the force and
+    - `threshold`: contact threshold on the vertical force (N); outside contact the force and
       torque are zero and the centre of pressure NaN.
+    - `up`: the file's signed vertical axis: OpenSim's ``"+y"`` unless the file was written in
+      another lab's axes.
 
-    **Returns:** ExternalForce name (e.g. `"right"`, `"left"`) → `GroundReactions`, y up. Besides
+    **Returns:** ExternalForce name (e.g. `"right"`, `"left"`) → `GroundReactions`. Besides
     `read_sto`'s refusals: an `.xml` that is not well-formed or has no enabled, uniquely named
     ExternalForce with its three identifiers; columns it names that the `.mot` lacks; forces,
     points and torques that are NaN, infinite or absurd (beyond 10⁶ N, 10⁶ N·m, 1 km).
@@ -138,6 +146,7 @@ def read_grf_mot(path, external_loads=None, *, threshold: float = 20.0) -> dict[
         raise DataFileError(
             f"{source}: no ExternalLoads file {xml} says which columns act on which foot; pass external_loads=."
         )
+    vertical = axis_vector(up)
     table = read_sto(source)
     t, rate = _clock(table.column("time"), source)
     try:
@@ -169,7 +178,7 @@ def read_grf_mot(path, external_loads=None, *, threshold: float = 20.0) -> dict[
             cols.append(np.column_stack([table.column(n) for n in names]))
             check_values(cols[-1], names, source, what="column", limit=limit, unit=unit, nan=False, row="data row")
         force, cop, torque = cols
-        on = force[:, 1] >= threshold
+        on = force @ vertical >= threshold
         body = (ef.findtext("applied_to_body") or "").strip()
         out[name] = GroundReactions(
             name=name,
@@ -177,8 +186,8 @@ def read_grf_mot(path, external_loads=None, *, threshold: float = 20.0) -> dict[
             force=np.where(on[:, None], force, 0.0),
             cop=np.where(on[:, None], cop, np.nan),
             free_moment=np.where(on[:, None], torque, 0.0),
-            up="+y",
-            floor=float(np.median(cop[on, 1])) if on.any() else 0.0,
+            up=up,
+            floor=float(np.median(cop[on] @ vertical)) if on.any() else 0.0,
             threshold=float(threshold),
             rate=rate,
             source=source,

@@ -34,7 +34,7 @@ from .trial import (
     read_text,
 )
 
-__all__ = ["read_csv", "read_csv_markers", "read_csv_reactions", "write_csv", "write_json_summary"]
+__all__ = ["read_csv", "read_csv_markers", "read_csv_reactions", "table_rows", "write_csv", "write_json_summary"]
 
 _HEAD = re.compile(r"^\s*(?P<name>.*?)\s*(\[(?P<unit>[^\]]*)\])?\s*$", re.DOTALL)
 
@@ -110,12 +110,22 @@ def _clock(table: Table) -> tuple[np.ndarray, float]:
     return t, rate
 
 
-def write_csv(path, table: Table) -> None:
-    """Write a `Table` as CSV with `name [unit]` headers."""
+def table_rows(values, delimiter: str = ",") -> str:
+    """The rows of `values` `(N, C)` as text, each value as ``%.12g`` (what `np.savetxt` writes,
+    from Python floats: a sixth faster). Format a table once and give the text to `write_csv`
+    and (with tabs) `write_sto` when both files hold it."""
+    v = np.asarray(values, dtype=np.float64)
+    row = delimiter.join(["%.12g"] * v.shape[1]) + "\n"
+    return "".join([row % tuple(r) for r in v.tolist()])
+
+
+def write_csv(path, table: Table, *, rows: str | None = None) -> None:
+    """Write a `Table` as CSV with `name [unit]` headers; `rows`: its values already formatted
+    (`table_rows`)."""
     head = [f"{n} [{u}]" if u else n for n, u in zip(table.names, table.units, strict=True)]
     with open(path, "w", newline="", encoding="utf-8") as fh:
         fh.write(",".join(head) + "\n")
-        np.savetxt(fh, table.values, fmt="%.12g", delimiter=",")
+        fh.write(table_rows(table.values) if rows is None else rows)
 
 
 def read_csv_markers(path, *, units: str | None = None, up: str = "+y") -> MarkerTrial:

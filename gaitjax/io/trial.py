@@ -139,7 +139,7 @@ def length_scale(units: str | None, source: str, what: str) -> float:
         said = f"declares units {units!r}" if key else "declares no units"
         raise UnitsError(
             f"{source}: {what} {said}; expected one of {sorted(LENGTH_UNITS)}. "
-            "Pass units='mm' (or 'm', 'cm') to say what the file holds."
+            "Pass units='mm' (or 'm', 'cm'; gaitjax analyze: --units mm) to say what the file holds."
         )
     return LENGTH_UNITS[key]
 

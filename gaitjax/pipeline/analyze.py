@@ -11,7 +11,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..io import GroundReactions, MarkerTrial
-from ..io.errors import MarkerError
+from ..io.errors import AxesError, MarkerError
 from ..io.trial import axis_vector, lab_rotation
 from ..kinematics import check_times
 from ..landmarks import WELL_DETERMINED, MarkerMap, MarkerMapError, anatomical_points, compare_hip_centres
@@ -193,6 +193,7 @@ def lab_points(marker_map: MarkerMap, lab: MarkerTrial, plates, describe, side: 
         hip_method=hip_method,
         functional=functional,
     )
+    check_vertical(landmarks.points, lab.up, lab.source)
     forward = facing_axis(landmarks.points, lab.up)
     R = lab_rotation(lab.up, forward, "y")
     hips = hip_centres(marker_map, lab, landmarks, static=static, functional=functional, method=hip_method)
@@ -222,6 +223,27 @@ def hip_centres(marker_map: MarkerMap, lab: MarkerTrial, landmarks, *, static, f
         if f.spread < WELL_DETERMINED
     ]
     return {"method": used, "between_methods": distances, "warnings": warnings}
+
+
+def check_vertical(points: Mapping[str, np.ndarray], up: str, source: str) -> None:
+    """Refuse (`AxesError`) a trial whose hips are not above its ankles along the vertical axis
+    `up` it was read with, naming the axis they are above along (a lab's vertical axis that the
+    file does not record, or the wrong one given)."""
+    sides = [s for s in "rl" if f"hip_{s}" in points and f"ankle_{s}" in points]
+    if not sides:
+        return
+    d = sum(np.nanmean(points[f"hip_{s}"] - points[f"ankle_{s}"], axis=0) for s in sides) / len(sides)
+    k = int(np.argmax(np.abs(d)))
+    axis = ("+" if d[k] > 0 else "-") + "xyz"[k]
+    if axis == up or not np.isfinite(d[k]):
+        return
+    fix = f"pass --up {axis[1]}" if axis in ("+y", "+z") else f"turn the file's axes so that {axis} is +y or +z"
+    along = 1000 * float(d @ axis_vector(up))
+    raise AxesError(
+        f"{source}: read with the vertical axis {up}, but the hips lie {abs(along):.0f} mm "
+        f"{'above' if along > 0 else 'below'} the ankles along it and {1000 * abs(d[k]):.0f} mm above them along "
+        f"{axis}: the lab's vertical is {axis}; {fix} (or set up in the marker map)"
+    )
 
 
 def facing_axis(points: Mapping[str, np.ndarray], up: str) -> str:
