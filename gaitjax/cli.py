@@ -424,7 +424,8 @@ def _analyze_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--up",
         choices=["y", "z"],
-        help="vertical axis of every file (default: a C3D's own, an OpenSim .mot's y, else the marker map's up, else y)",
+        help="vertical axis of every file (default: a C3D's own, an OpenSim .mot's y, else the marker map's up, "
+        "else y)",
     )
     parser.add_argument(
         "--units",

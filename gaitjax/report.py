@@ -51,7 +51,7 @@ from .io.trial import Table
 from .kinematics import driver_histories
 from .pipeline import VARIANTS, Result
 
-__all__ = ["OUTPUT_NAMES", "check_output", "plot_cycles", "preload_plotting", "write_outputs"]
+__all__ = ["OUTPUT_NAMES", "check_output", "plot_cycles", "preload_plotting", "write_cycles", "write_outputs"]
 
 _LABELS = {
     "mass_orthogonal": "consistent, mass-orthogonal",
@@ -249,7 +249,7 @@ def _write_outputs(result: Result, out, truth, fit, subject: str, trial: str | N
     write_json_summary(path("summary.json"), result.summary() | {"gait_cycle": cycles.summary()})
     _write_events(path("events.csv"), cycles)
     trial = trial or Path(str(result.subject.get("markers") or "trial")).stem
-    _write_cycles(path("cycles.csv"), cycles, subject, trial)
+    write_cycles(path("cycles.csv"), cycles, subject, trial)
     progress("write_plots")
     plot_cycles(cycles, path("cycles.png"))
     _plot_moments(result, path("moments.png"), truth)
@@ -261,7 +261,7 @@ def _write_outputs(result: Result, out, truth, fit, subject: str, trial: str | N
     return paths
 
 
-def _write_cycles(path: str, cycles: GaitCycles, subject: str, trial: str) -> None:
+def write_cycles(path: str, cycles: GaitCycles, subject: str, trial: str) -> None:
     """`cycles.csv`, the rows of `GaitCycles.rows`, a stride's 101 lines at a time."""
     header = ("subject", "trial", "side", "stride", "percent", "variable", "value")
     with open(path, "w", newline="", encoding="utf-8") as fh:

@@ -325,7 +325,8 @@ def read_c3d(path, *, up: str | None = None, threshold: float = 20.0, units: str
         up = screen[0]
         if up.strip().lower().lstrip("+-") not in ("x", "y", "z"):
             raise DataFileError(
-                f"{source}: POINT:Y_SCREEN is {up!r}, not a signed axis; pass up='+z' (or '+y'; gaitjax analyze: --up z)."
+                f"{source}: POINT:Y_SCREEN is {up!r}, not a signed axis; pass up='+z' (or '+y'; "
+                "gaitjax analyze: --up z)."
             )
     geometry = _plate_geometry(params, source, scale)
     if up is None:

@@ -30,11 +30,16 @@ def check_output_folder(path, *, what: str = "--out", owned: Collection[str] | N
     here = Path.cwd().resolve()
     if out.resolve() == here or out.resolve() in here.parents:
         raise OutputError(f"{what} {path} is the current folder or holds it; give a folder inside it ({what} results)")
+    above = next(p for p in out.parents if p.exists())
+    if not above.is_dir():
+        raise OutputError(f"{what} {path}: {above} is a file, not a folder; give a folder")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         os.rmdir(tempfile.mkdtemp(prefix=f".{out.name}.probe-", dir=out.parent))
     except OSError as e:
-        raise OutputError(f"{what} {path}: cannot write in {out.parent} ({e.strerror or e}); give a folder you can write") from None
+        raise OutputError(
+            f"{what} {path}: cannot write in {out.parent} ({e.strerror or e}); give a folder you can write"
+        ) from None
     if out.is_dir():
         if not os.access(out, os.W_OK | os.X_OK):
             raise OutputError(f"{what} {path} is not writable; give a folder you can write")

@@ -122,9 +122,7 @@ def _clock(t: np.ndarray, source: str) -> tuple[np.ndarray, float]:
     return (grid if np.all(np.abs(t - grid) <= 0.1 / rate) else t), rate
 
 
-def read_grf_mot(
-    path, external_loads=None, *, threshold: float = 20.0, up: str = "+y"
-) -> dict[str, GroundReactions]:
+def read_grf_mot(path, external_loads=None, *, threshold: float = 20.0, up: str = "+y") -> dict[str, GroundReactions]:
     """Read a ground-reaction `.mot` into per-foot `GroundReactions`, named by its `.xml`.
 
     **Arguments:**

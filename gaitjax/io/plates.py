@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..signal import butterworth_lowpass, min_samples, resample
-from .errors import AssignmentError, MarkerError, PlateNotTouchedWarning, RateWarning, TimeBaseError
+from .errors import AssignmentError, EdgeWarning, MarkerError, PlateNotTouchedWarning, RateWarning, TimeBaseError
 from .trial import GroundReactions, MarkerTrial, axis_vector, reactions_from_wrench
 
 __all__ = [
@@ -46,7 +46,8 @@ def resample_reactions(
 
     **Arguments:**
     - `gr`: reactions at their own rate.
-    - `t`: new times `(T,)`, uniformly spaced, within `gr.t`.
+    - `t`: new times `(T,)`, uniformly spaced, within `gr.t` (times less than half a plate
+      sample beyond its ends get the end sample, with an `EdgeWarning`: times rounded on export).
     - `cutoff`: low-pass cut-off (Hz) applied before resampling; by default a quarter of the new
       rate (half its Nyquist frequency). Not applied when the new rate is higher.
     - `what`: names the target clock in messages.
@@ -56,14 +57,27 @@ def resample_reactions(
     t = np.asarray(t, dtype=np.float64)
     src = gr.t
     rate = (t.size - 1) / (t[-1] - t[0])
-    tol = 1e-6 / gr.rate
-    out = np.flatnonzero((t < src[0] - tol) | (t > src[-1] + tol))
+    tol, half = 1e-6 / gr.rate, 0.5 / gr.rate
+    out = np.flatnonzero((t < src[0] - half) | (t > src[-1] + half))
     if out.size:
         raise TimeBaseError(
             f"{gr.source}: {gr.name} spans {src[0]:.4f}–{src[-1]:.4f} s at {gr.rate:g} Hz, but frames "
             f"{_frames(out)} of {what} ({t[out[0]]:.4f}–{t[out[-1]]:.4f} s) lie outside it. Check that "
             "both files share a time origin and the unit (s), or trim the trial to the force data."
         )
+    edge = np.flatnonzero((t < src[0] - tol) | (t > src[-1] + tol))
+    if edge.size:  # times rounded on export: hold the edge sample over less than half a sample
+        short = 1000 * max(src[0] - t[0], t[-1] - src[-1])
+        warnings.warn(
+            f"{gr.source}: {gr.name} spans {src[0]:.4f}–{src[-1]:.4f} s, {short:.2g} ms short of frames "
+            f"{_frames(edge)} of {what} ({t[edge[0]]:.4f} s): less than half its sample ({1000 * half:.3g} ms), "
+            "so its edge sample is held there",
+            EdgeWarning,
+            stacklevel=2,
+        )
+        t_plate = np.clip(t, src[0], src[-1])
+    else:
+        t_plate = t
     ratio = gr.rate / rate
     if abs(ratio - round(ratio)) > 1e-6 * max(ratio, 1.0):
         warnings.warn(
@@ -80,8 +94,8 @@ def resample_reactions(
     return reactions_from_wrench(
         gr.name,
         t,
-        resample(src, force, t),
-        resample(src, moment, t),
+        resample(src, force, t_plate),
+        resample(src, moment, t_plate),
         up=gr.up,
         floor=gr.floor,
         threshold=gr.threshold,

@@ -88,11 +88,17 @@ def _number(text: str) -> bool:
     return True
 
 
+_TIME_UNITS = {None: 1.0, "s": 1.0, "ms": 1e-3}
+#: Below this a time column's rate is no motion capture's or force plate's (Hz).
+MIN_PLAUSIBLE_RATE = 10.0
+
+
 def _clock(table: Table) -> tuple[np.ndarray, float]:
-    """The `time` column — finite, two rows or more, increasing by one step (within a tenth) —
-    and its rate."""
+    """The `time` column in seconds (``[s]``, ``[ms]``) — finite, two rows or more, increasing
+    by one step (within a tenth), at a rate of `MIN_PLAUSIBLE_RATE` or more — and its rate."""
     source = table.source
-    t = table.column("time")
+    unit = table.units[table.names.index("time")]
+    t = table.column("time") * _TIME_UNITS[unit]
     check_values(t, ["time"], source, what="column", limit=np.inf, unit="s", nan=False, row="data row")
     back = np.flatnonzero(np.diff(t) <= 0)
     if t.size < 2 or back.size:
@@ -101,6 +107,17 @@ def _clock(table: Table) -> tuple[np.ndarray, float]:
             + (f"(data rows {(back[:5] + 2).tolist()})." if back.size else "(it needs two rows or more).")
         )
     rate = check_rate((t.size - 1) / (t[-1] - t[0]), source, "the rate of the time column")
+    if rate < MIN_PLAUSIBLE_RATE:
+        in_ms = unit != "ms" and 1000 * rate >= MIN_PLAUSIBLE_RATE
+        raise TimeBaseError(
+            f"{source}: the time column ({t[0] / _TIME_UNITS[unit]:g}–{t[-1] / _TIME_UNITS[unit]:g} "
+            f"{unit or 's'}) gives a rate of {rate:.3g} Hz, below any lab's {MIN_PLAUSIBLE_RATE:g} Hz; "
+            + (
+                f"the times look like milliseconds ({1000 * rate:g} Hz): label the column 'time [ms]'."
+                if in_ms
+                else "check the time column and its unit."
+            )
+        )
     off = np.flatnonzero(np.abs(t - t[0] - np.arange(t.size) / rate) > 0.1 / rate)
     if off.size:
         raise TimeBaseError(
@@ -129,7 +146,7 @@ def write_csv(path, table: Table, *, rows: str | None = None) -> None:
 
 
 def read_csv_markers(path, *, units: str | None = None, up: str = "+y") -> MarkerTrial:
-    """Markers from a CSV with a `time [s]` column and `<name>_x`, `_y`, `_z` columns in one
+    """Markers from a CSV with a `time [s]` (or `[ms]`) column and `<name>_x`, `_y`, `_z` columns in one
     length unit (`[mm]`, `[m]`, `[cm]`; `units=` only when the header gives none); planar data
     may leave out every `_z` column (z = 0, the sagittal plane of `up="+y"` files). Besides
     `read_csv`'s refusals, a `DataFileError` names the file for: a time column that is missing,
@@ -137,8 +154,8 @@ def read_csv_markers(path, *, units: str | None = None, up: str = "+y") -> Marke
     coordinates; coordinates infinite or beyond a kilometre."""
     table = read_csv(path)
     source = table.source
-    if "time" not in table.names or table.units[table.names.index("time")] not in (None, "s"):
-        raise DataFileError(f"{source}: needs a 'time [s]' column.")
+    if "time" not in table.names or table.units[table.names.index("time")] not in _TIME_UNITS:
+        raise DataFileError(f"{source}: needs a 'time [s]' (or 'time [ms]') column.")
     axes = [n for n in table.names if n[-2:] in ("_x", "_y", "_z")]
     markers = list(dict.fromkeys(n[:-2] for n in axes))
     if not markers:
@@ -179,8 +196,8 @@ def read_csv_reactions(path, *, up: str = "+y", threshold: float = 20.0) -> list
     pressure."""
     table = read_csv(path)
     source = table.source
-    if "time" not in table.names or table.units[table.names.index("time")] not in (None, "s"):
-        raise DataFileError(f"{source}: needs a 'time [s]' column.")
+    if "time" not in table.names or table.units[table.names.index("time")] not in _TIME_UNITS:
+        raise DataFileError(f"{source}: needs a 'time [s]' (or 'time [ms]') column.")
     t, rate = _clock(table)
     names = list(dict.fromkeys(n[: -len("_force_x")] for n in table.names if n.endswith("_force_x")))
     if not names:
