@@ -99,6 +99,11 @@ def _write(tmp_path, text: str) -> Path:
         (('cutoff = "residual"', 'cutoff = "low"'), r"line 2 \(\[defaults\] cutoff\): cutoff must be 'residual'"),
         (("[subjects.S02]", "[subjects.S01]"), r"not valid TOML: .*line 18"),  # a subject twice
         (('cutoff = "residual"', 'cutoff = "residual"\nmodel = "upper-body"'), r"model must be one of"),
+        (
+            ('marker_map = "plug-in-gait-lower"', 'marker_map = "plug-in-gait"'),
+            r"line 29 \(\[subjects.S03\] marker_map\): marker map plug-in-gait not found; give a TOML file or one",
+        ),
+        (('cutoff = "residual"', 'cutoff = "residual"\nup = "x"'), r"up must be one of \('y', 'z'\)"),
     ],
 )
 def test_bad_manifests_are_refused_naming_the_line(tmp_path, change, message):
@@ -111,6 +116,43 @@ def test_bad_manifests_are_refused_naming_the_line(tmp_path, change, message):
     assert not (tmp_path / "out").exists()  # refused before any work started
 
 
+def test_a_binary_manifest_is_refused_in_one_line(tmp_path, capsys):
+    path = tmp_path / "study.toml"
+    path.write_bytes(C3D.read_bytes()[:2048])
+    with pytest.raises(batch.ManifestError, match=r"study\.toml: not UTF-8 text \(byte \d+: .*a TOML text file"):
+        batch.load_manifest(path)
+    assert main(["batch", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_the_inputs_digest_changes_with_every_input(study, tmp_path):
+    """A trial is complete only for the same inputs: the digest changes with the marker file's
+    contents (same name), the .mot's .xml, the mass, an option; not with another trial's file."""
+    for name in FILES:
+        shutil.copy(DATA / name, tmp_path / name)
+    (tmp_path / "m.toml").write_text(MANIFEST.split("[subjects.S01.trials.noisy]")[0])
+    spec = batch.load_manifest(tmp_path / "m.toml").trials[0]
+    digest = batch.input_digest(spec)
+    assert batch.input_digest(spec) == digest
+    changed = [
+        batch.input_digest(replace(spec, mass=80.0)),
+        batch.input_digest(replace(spec, cutoff=6.0)),
+        batch.input_digest(replace(spec, model="lower-body")),
+    ]
+    trc = tmp_path / "subject01_walk1.trc"
+    trc.write_text(trc.read_text().replace("\t617.247620\t", "\t617.247621\t", 1))
+    changed.append(batch.input_digest(spec))
+    shutil.copy(DATA / "subject01_walk1.trc", trc)
+    xml = tmp_path / "subject01_walk1_grf.xml"
+    xml.write_text(xml.read_text() + "\n")
+    changed.append(batch.input_digest(spec))
+    xml.write_text((DATA / "subject01_walk1_grf.xml").read_text())
+    assert batch.input_digest(spec) == digest  # the same contents again
+    assert len(set(changed)) == len(changed) and digest not in changed
+    (tmp_path / "subject01_static.trc").touch()  # a new time stamp, the same contents
+    assert batch.input_digest(spec) == digest
+
+
 def test_a_good_manifest_lists_every_trial_with_absolute_paths(study):
     manifest = batch.load_manifest(study / "study.toml")
     assert [t.name for t in manifest.trials] == ["S01/walk1", "S01/noisy", "S02/broken", "S03/bmc"]
@@ -119,6 +161,7 @@ def test_a_good_manifest_lists_every_trial_with_absolute_paths(study):
     first = manifest.trials[0]
     assert first.markers == study / "subject01_walk1.trc" and first.static == study / "subject01_static.trc"
     assert (first.mass, first.height, first.marker_map, first.cutoff) == (72.6, 1.8, "opensim-gait2354", "residual")
+    assert first.model is None  # chosen from the marker map, as gaitjax analyze does
     assert manifest.trials[2].marker_map is None and manifest.trials[2].static is None
 
 
@@ -201,6 +244,42 @@ def test_a_rerun_does_only_the_missing_work(sequential, study):
     assert json.loads((sequential.out / "S01" / "walk1" / "status.json").read_text()) == before
     assert (sequential.out / "S01" / "noisy" / "moments.csv").is_file()
     assert [r["status"] for r in again.rows] == ["ok", "ok", "failed", "ok"]
+    # The subject's mass and a marker file's contents changed: those trials run again.
+    (study / "changed.toml").write_text(MANIFEST.replace("mass = 70.0", "mass = 71.0"))
+    noisy = study / "noisy.csv"
+    original, noisy_moments = noisy.read_text(), _moments(sequential.out / "S01" / "noisy")
+    try:
+        noisy.write_text(original + "\n")  # a blank line at the end: other contents, the same data
+        third = batch.run(study / "changed.toml", sequential.out, progress=False)
+    finally:
+        noisy.write_text(original)
+    assert third.skipped == ("S01/walk1",)
+    summary = json.loads((sequential.out / "S03" / "bmc" / "summary.json").read_text())
+    assert summary["subject"]["mass_kg"] == 71.0
+    assert [r["status"] for r in third.rows] == ["ok", "ok", "failed", "ok"]
+    np.testing.assert_array_equal(_moments(sequential.out / "S01" / "noisy"), noisy_moments)
+    back = batch.run(study / "study.toml", sequential.out, progress=False)  # as the later tests expect it
+    assert back.skipped == ("S01/walk1",)  # the noisy trial's file is as before, but not as its last run
+    assert json.loads((sequential.out / "S03" / "bmc" / "summary.json").read_text())["subject"]["mass_kg"] == 70.0
+
+
+@pytest.mark.slow
+def test_a_lower_body_c3d_alone_runs_with_the_model_analyze_picks(tmp_path):
+    """The README's lower-body example, ``gait-raw.c3d`` with no model or map named: the
+    lower body, as ``gaitjax analyze`` picks it, and its moments are analyze's."""
+    shutil.copy(EXAMPLES / "c3d" / "gait-raw.c3d", tmp_path / "gait-raw.c3d")
+    (tmp_path / "m.toml").write_text(
+        '[subjects.P1]\nmass = 70.0\nheight = 1.7\n\n[subjects.P1.trials.walk]\nmarkers = "gait-raw.c3d"\n'
+        'forces = "gait-raw.c3d"\n'
+    )
+    cohort = batch.run(tmp_path / "m.toml", tmp_path / "out", progress=False)
+    assert [r["status"] for r in cohort.rows] == ["ok"], cohort.rows
+    trial = tmp_path / "out" / "P1" / "walk"
+    assert json.loads((trial / "summary.json").read_text())["subject"]["model"] == "lower-body"
+    gait = str(tmp_path / "gait-raw.c3d")
+    args = ["analyze", "--markers", gait, "--forces", gait, "--mass", "70", "--height", "1.7"]
+    assert main([*args, "--out", str(tmp_path / "analyze")]) == 0
+    np.testing.assert_array_equal(_moments(trial), _moments(tmp_path / "analyze"))
 
 
 @pytest.mark.slow

@@ -817,7 +817,7 @@ def _csv_mangled(kind: str, text: bytes) -> st.SearchStrategy[bytes]:
     return st.one_of(
         # header: a unit; the time's unit; a name repeated, empty or a number; the header missing
         st.tuples(col, unit).map(lambda ju: set_(0, ju[0], f"{names[ju[0]]} [{ju[1]}]")),
-        st.sampled_from(["ms", "min", "", "m"]).map(lambda u: set_(0, 0, f"time [{u}]")),
+        st.sampled_from(["h", "min", "", "m"]).map(lambda u: set_(0, 0, f"time [{u}]")),
         st.tuples(st.integers(0, width - 1), st.integers(0, width - 1))
         .filter(lambda ij: ij[0] != ij[1])
         .map(lambda ij: set_(0, ij[0], lines[0][ij[1]])),

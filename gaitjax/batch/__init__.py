@@ -9,6 +9,16 @@ cohort.rows                                                     # summary.csv, o
 """
 
 from .manifest import Manifest, ManifestError, TrialSpec, load_manifest
-from .run import Cohort, analyze_spec, local_client, run
+from .run import Cohort, analyze_spec, input_digest, local_client, run
 
-__all__ = ["Cohort", "Manifest", "ManifestError", "TrialSpec", "analyze_spec", "load_manifest", "local_client", "run"]
+__all__ = [
+    "Cohort",
+    "Manifest",
+    "ManifestError",
+    "TrialSpec",
+    "analyze_spec",
+    "input_digest",
+    "load_manifest",
+    "local_client",
+    "run",
+]

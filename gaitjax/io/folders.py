@@ -1,7 +1,7 @@
 """Output folders written whole: checked before any work, filled as a temporary folder beside
 the target (``.<name>.tmp-<pid>``) and renamed onto it once complete, so that a folder that
 exists holds one run's files, all of them, and a failure mid-way leaves the old folder as it
-was."""
+was (docs/method.md §15)."""
 
 from __future__ import annotations
 

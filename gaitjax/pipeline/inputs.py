@@ -1,6 +1,7 @@
 """A lab trial's files as `gaitjax analyze` and `gaitjax batch` read them: the marker map first
 (its `up` is the default vertical axis of files that do not record one), then the markers, the
-plates, the static and range-of-motion trials, in one lab's axes, and the model the map is for."""
+plates, the static and range-of-motion trials, in one lab's axes, and the model the map is for
+(docs/method.md §15)."""
 
 from __future__ import annotations
 
