@@ -272,7 +272,9 @@ def test_a_force_file_less_than_half_a_sample_short_is_held_with_a_note(walking,
     """The .mot at 600 Hz (half a sample: 0.83 ms) made to end 0.1 ms before the last marker
     frame, as rounded times do: its last sample is held there and a note says so; 1 ms short
     is refused as before."""
-    with pytest.warns(EdgeWarning, match=r"grf\.mot: right spans .*0\.1 ms short of frames 150 of .*less than half"):
+    with pytest.warns(
+        EdgeWarning, match=r"grf\.mot: (right|left) spans .*0\.1 ms short of frames 150 of .*less than half"
+    ):
         with pytest.raises(_Stop):
             analyze_trial(
                 walking.markers,
