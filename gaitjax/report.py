@@ -128,6 +128,7 @@ OUTPUT_NAMES = frozenset(
         "moments.png",
         "residuals.png",
         "constraints.png",
+        "cutoff.png",
         "fit.json",
         "fit.png",
         "status.json",  # a cohort's trial (`gaitjax.batch`)

@@ -207,6 +207,9 @@ def test_outputs_replace_the_folder_whole(sagittal, tmp_path):
     assert "moments_jcs.csv" not in {os.path.basename(p) for p in paths}
     assert all(os.path.dirname(p) == str(out) for p in paths)
     assert [p.name for p in tmp_path.iterdir()] == ["out"]
+    # a later run may replace the folder: every file written is one `check_output` knows as ours
+    assert {p.name for p in out.iterdir()} <= report.OUTPUT_NAMES
+    report.check_output(out)
 
 
 def test_a_failure_while_writing_leaves_the_old_folder(sagittal, tmp_path, monkeypatch):
