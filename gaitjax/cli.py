@@ -286,6 +286,12 @@ def _analyze(args: argparse.Namespace) -> int:
             b, a = (", ".join(f"{x:.0f}" for x in d[key]) for d in (before, after))
             print(f"peak base residual {what} (x, y, z) before / after fitting: {b} / {a} {unit}")
     _print_warnings(result)
+    if result.status == "flagged":
+        flags = [n for n, p in c["plausibility"].items() if p["status"] == "flagged"]
+        print(
+            f"status: flagged ({', '.join(flags)}): the numbers are written but may be wrong; the warnings above "
+            "and summary.json's checks.plausibility say why"
+        )
     print(f"wrote {len(paths)} files to {args.out} in {time.perf_counter() - start:.1f} s")
     return 0
 
@@ -343,10 +349,15 @@ def _batch(args: argparse.Namespace) -> int:
                 cluster.close()
     for row in cohort.failed:
         print(f"failed: {row['subject']}/{row['trial']}: {row['error']}")
+    for row in cohort.flagged:
+        print(
+            f"flagged: {row['subject']}/{row['trial']}: {row['flags']} (see summary.json; not in the cohort's cycles)"
+        )
     ok = len(cohort.rows) - len(cohort.failed)
     print(
         f"{ok} of {len(cohort.rows)} trials analysed ({len(cohort.skipped)} already complete), "
-        f"{len(cohort.failed)} failed; cohort tables and plots in {Path(args.out) / 'cohort'}; "
+        f"{len(cohort.flagged)} flagged, {len(cohort.failed)} failed; cohort tables and plots in "
+        f"{Path(args.out) / 'cohort'}; "
         f"{time.perf_counter() - start:.1f} s"
     )
     return 1 if cohort.failed else 0

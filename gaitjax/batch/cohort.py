@@ -1,12 +1,17 @@
 """The cohort's own outputs, in ``OUT/cohort/``, built from the trials' files (so that trials
 finished in an earlier run count too):
 
-- ``summary.csv``: one row per trial — status and error, frames, cut-off, max|Φ| after the
-  projection, convergence, flagged frames, peak base residuals, peak plantarflexor moments,
-  strides per side, seconds;
+- ``summary.csv``: one row per trial — status (``ok``, ``flagged``, ``failed``) and error,
+  frames, cut-off, max|Φ| after the projection, convergence, flagged frames, peak base
+  residuals, peak plantarflexor moments, strides per side, seconds, the plausibility checks
+  that flagged (``flags``) or repaired (``repaired``) and each check's value (``check_<name>``,
+  docs/method.md §15);
 - ``cycles.csv``: every trial's ``cycles.csv`` rows in one long table;
 - ``cycles.png`` (all strides of the cohort) and ``<subject>_cycles.png`` (each subject's):
   mean ± SD per side over the gait cycle.
+
+``cycles.csv`` and the plots hold the ``ok`` trials only: a flagged trial's files are written,
+but its strides are not averaged into the cohort's.
 """
 
 from __future__ import annotations

@@ -36,8 +36,9 @@ STATUS_FILE = "status.json"  # per trial: what `run` needs to rebuild its summar
 
 @dataclass(frozen=True)
 class Cohort:
-    """A cohort run: `rows` (one dict per trial, the columns of ``summary.csv``), `out` the
-    output folder, `skipped` trials already complete before this run."""
+    """A cohort run: `rows` (one dict per trial, the columns of ``summary.csv``; ``status``
+    ``ok``, ``flagged`` — analysed, but a plausibility check failed, docs/method.md §15 — or
+    ``failed``), `out` the output folder, `skipped` trials already complete before this run."""
 
     rows: tuple[dict, ...]
     out: Path
@@ -45,7 +46,11 @@ class Cohort:
 
     @property
     def failed(self) -> tuple[dict, ...]:
-        return tuple(r for r in self.rows if r["status"] != "ok")
+        return tuple(r for r in self.rows if r["status"] == "failed")
+
+    @property
+    def flagged(self) -> tuple[dict, ...]:
+        return tuple(r for r in self.rows if r["status"] == "flagged")
 
 
 def run(manifest, out, *, client=None, progress: bool = True) -> Cohort:
@@ -126,7 +131,7 @@ def analyze_spec(spec: TrialSpec, out: str) -> dict:
         shutil.rmtree(tmp, ignore_errors=True)
         write_outputs(result, tmp, subject=spec.subject, trial=spec.trial)
         summary = json.loads((tmp / "summary.json").read_text())
-        row = _row(spec, "ok", "", summary, seconds=time.perf_counter() - start)
+        row = _row(spec, summary.get("status", "ok"), "", summary, seconds=time.perf_counter() - start)
         (tmp / STATUS_FILE).write_text(json.dumps(row, indent=1))
         shutil.rmtree(final, ignore_errors=True)
         os.replace(tmp, final)
@@ -177,7 +182,7 @@ def _finished(out: Path, spec: TrialSpec) -> dict | None:
         row = json.loads(status.read_text())
     except (OSError, ValueError):
         return None
-    return row if row.get("status") == "ok" else None
+    return row if row.get("status") in ("ok", "flagged") else None
 
 
 def _row(spec: TrialSpec, status: str, error: str, summary: dict | None = None, seconds: float = 0.0) -> dict:
@@ -203,6 +208,10 @@ def _row(spec: TrialSpec, status: str, error: str, summary: dict | None = None, 
         "residual_moment_peak_nm": max(base["moment_peak_nm"]),
         "warnings": len(summary["warnings"]),
     }
+    plausibility = checks.get("plausibility", {})
+    row["flags"] = "; ".join(n for n, c in plausibility.items() if c["status"] == "flagged")
+    row["repaired"] = "; ".join(n for n, c in plausibility.items() if c["status"] == "repaired")
+    row |= {f"check_{n}": c["value"] for n, c in plausibility.items()}
     for side, value in checks.get("peak_plantarflexor_moment_nm_per_kg", {}).items():
         row[f"peak_plantarflexor_{side}_nm_per_kg"] = value
     for side, cycle in summary.get("gait_cycle", {}).items():
@@ -224,7 +233,7 @@ class _Progress:
             self.skipped = skipped
 
     def update(self, row: dict) -> None:
-        self.failed += row["status"] != "ok"
+        self.failed += row["status"] == "failed"
         if self.bar is not None:
             self.bar.set_postfix(failed=self.failed, skipped=self.skipped, last=f"{row['subject']}/{row['trial']}")
             self.bar.update(1)

@@ -16,6 +16,7 @@ from ..io.trial import axis_vector, lab_rotation
 from ..kinematics import check_times
 from ..landmarks import WELL_DETERMINED, MarkerMap, MarkerMapError, anatomical_points, compare_hip_centres
 from .checks import lab_checks
+from .plausibility import plausibility_checks, plausibility_warnings, refuse_reversed_plates
 from .condition import condition_markers, filter_points, on_uniform_times, sampling_rate
 from .ground import filtered_plate, ground_loads, lab_ground, plate_wrench
 from .result import Result
@@ -79,10 +80,11 @@ def analyze_trial(
     """
     describe = subject_model(model)
     check_times(trial.t, len(trial.t), name=f"{trial.source}: the time column")
+    refuse_reversed_plates(plates)
     prepare_programs(describe.topology(side), describe.sides(side))
     stage = Stages(progress)
     marker_map, notes, needed = map_for_trial(marker_map, trial, static, describe, side)
-    lab, frames, fc, analysis, warnings = stage(
+    lab, frames, fc, analysis, warnings, conditioning = stage(
         "filter", condition_markers, trial, needed, max_gap=max_gap, cutoff=cutoff, search_range=search_range
     )
     lm = stage("anatomical_points", lab_points, marker_map, lab, plates, describe, side, static, hip_centre, hip_trial)
@@ -102,7 +104,9 @@ def analyze_trial(
         lab.t, cutoffs, analysis, lm.points, ground, subject, solved, about, stage, warnings, lm.landmarks
     )
     static_lengths = describe.static_lengths(lm.landmarks.static_points)
-    return replace(result, checks=lab_checks(result, reactions, mass, static_lengths))
+    checks = lab_checks(result, reactions, mass, static_lengths)
+    checks["plausibility"] = plausibility_checks(result, reactions, lm.plates, conditioning, mass, static_lengths)
+    return replace(result, checks=checks, warnings=result.warnings + plausibility_warnings(checks["plausibility"]))
 
 
 def map_for_trial(marker_map: MarkerMap, trial: MarkerTrial, static, describe, side: str):

@@ -12,6 +12,7 @@ from ..kinematics import MissingDataError, check_times
 from ..signal import GapError, butterworth_lowpass, fill_gaps, residual_analysis, resample
 from ..signal import same_cutoff as largest_cutoff
 from ..signal.residual import SEARCH_RANGES
+from .plausibility import marker_defects, spectrum_frequency
 
 __all__ = ["condition_markers", "filter_points", "marker_cutoff", "on_uniform_times", "sampling_rate", "trim_to_seen"]
 
@@ -98,16 +99,25 @@ def edge_warnings(analysis) -> tuple[str, ...]:
 
 
 def condition_markers(trial: MarkerTrial, needed, *, max_gap: float, cutoff, search_range):
-    """A lab trial's `needed` markers trimmed (`trim_to_seen`, gaps up to `max_gap` s filled)
-    and low-passed in all three file axes at one cut-off (`marker_cutoff`).
-    **Returns:** ``(trial, (first frame, frames dropped), cut-off, analysis, warnings)``."""
-    lab, first, dropped = trim_to_seen(trial, needed, max(1, int(round(max_gap * trial.rate))))
+    """A lab trial's `needed` markers with the frames that cannot be data made gaps
+    (`marker_defects`: at the origin, or jumping), trimmed (`trim_to_seen`, gaps up to `max_gap`
+    s filled) and low-passed in all three file axes at one cut-off (`marker_cutoff`).
+    **Returns:** ``(trial, (first frame, frames dropped), cut-off, analysis, warnings, conditioning)``,
+    `conditioning` the defects found and the frequency below which 99 % of the markers' power lies
+    (`spectrum_frequency`), for `plausibility_checks`."""
+    cols = [trial.index(n) for n in needed]
+    positions = trial.positions.copy()
+    positions[:, cols], conditioning = marker_defects(positions[:, cols], trial.rate, needed)
+    lab, first, dropped = trim_to_seen(
+        replace(trial, positions=positions), needed, max(1, int(round(max_gap * trial.rate)))
+    )
     cols = [lab.index(n) for n in needed]
     coordinates = [f"{n} {axis}" for n in needed for axis in "xyz"]  # the file's axes
+    conditioning |= {"spectrum_99_hz": spectrum_frequency(lab.positions[:, cols], lab.rate), "rate_hz": lab.rate}
     fc, analysis, warnings = marker_cutoff(lab.positions[:, cols], lab.rate, cutoff, search_range, coordinates)
     positions = lab.positions.copy()
     positions[:, cols] = butterworth_lowpass(positions[:, cols], lab.rate, fc)
-    return replace(lab, positions=positions), (first, dropped), fc, analysis, warnings
+    return replace(lab, positions=positions), (first, dropped), fc, analysis, warnings, conditioning
 
 
 def filter_points(raw: np.ndarray, names, fs: float, *, cutoff, search_range):

@@ -11,6 +11,7 @@ from ..dynamics import BodyInertia, support_moment
 from ..dynamics.jcs import JOINTS, leg_joint_moments
 from ..kinematics import KinematicsSolution, driver_histories
 from ..kinematics.measure import frame_ranges
+from .plausibility import status as plausibility_status
 
 __all__ = ["Result", "VARIANTS", "flag_warnings", "residual_summary"]
 
@@ -96,6 +97,12 @@ class Result:
         return replace(result, warnings=tuple(warnings) + flag_warnings(result))
 
     @property
+    def status(self) -> str:
+        """``"flagged"`` when a plausibility check of a lab trial failed (`checks["plausibility"]`,
+        docs/method.md §15: the numbers may be wrong), else ``"ok"``."""
+        return plausibility_status(self.checks.get("plausibility", {}))
+
+    @property
     def sides(self) -> tuple[str, ...]:
         return tuple(self.joints)
 
@@ -136,6 +143,7 @@ class Result:
         """Plain numbers for `summary.json`."""
         k = self.kinematics
         out = {
+            "status": self.status,
             "subject": dict(self.subject),
             "frames": len(self.t),
             "rate_hz": float(1.0 / np.median(np.diff(self.t))),
