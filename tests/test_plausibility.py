@@ -33,24 +33,34 @@ BMC = resources.files("gaitjax.examples") / "data" / "c3d" / "BMC_Gait.c3d"
 
 def test_zeros_and_a_jump_become_gaps_and_smooth_motion_does_not():
     """A marker moving at 2 m/s with 9.81 m/s² (far above gait's accelerations at the ends of a
-    step, far below 300 m/s²) and 0.5 mm noise, at 100 Hz: nothing is touched; frames at the
+    step, far below 150 m/s²) and 0.5 mm noise, at 100 Hz: nothing is touched; frames at the
     origin and a 5 cm spike are, and nothing else."""
     rng = np.random.default_rng(0)
     t = np.arange(200) / 100.0
     x = np.stack([2.0 * t, 1.0 - 0.5 * 9.81 * (t - 1.0) ** 2, 0.1 * np.sin(2 * np.pi * t)], axis=1)
     x = (x + 5e-4 * rng.standard_normal(x.shape))[:, None]
-    clean, found = marker_defects(x, 100.0, ["M"])
+    clean, found = marker_defects(x, 100.0, ["M"], 20)
     assert np.array_equal(clean, x) and found["markers_at_origin"]["frames"] == 0
     assert found["marker_jumps"]["frames"] == 0
-    # the limit: 300 m/s² · (0.01 s)² / 2 = 15 mm, plus ten times the noise's median deviation
-    assert 15.0 < found["marker_jumps"]["limit_mm"] < 15.0 + 10 * 2.0
+    # the limit: 150 m/s² · (0.01 s)² / 2 = 7.5 mm, plus ten times the noise's median deviation
+    assert 7.5 < found["marker_jumps"]["limit_mm"] < 7.5 + 10 * 2.0
     bad = x.copy()
     bad[50:53] = 0.0
     bad[120, 0, 1] += 0.05
-    cleaned, found = marker_defects(bad, 100.0, ["M"])
+    cleaned, found = marker_defects(bad, 100.0, ["M"], 20)
     assert found["markers_at_origin"]["markers"] == {"M": "50–52"}
     assert found["marker_jumps"]["markers"] == {"M": "120"}
     assert np.flatnonzero(np.isnan(cleaned[:, 0, 0])).tolist() == [50, 51, 52, 120]
+    # a plateau: frames 150–154 moved 10 cm (a marker swapped with another and back): those five
+    bad = x.copy()
+    bad[150:155, 0, 0] += 0.1
+    cleaned, found = marker_defects(bad, 100.0, ["M"], 20)
+    assert found["marker_jumps"]["markers"] == {"M": "150–154"} and not found["marker_jumps"]["steps"]
+    # a jump that never comes back: kept, and named
+    bad = x.copy()
+    bad[150:, 0, 0] += 0.1
+    cleaned, found = marker_defects(bad, 100.0, ["M"], 20)
+    assert found["marker_jumps"]["steps"] == {"M": "149–150"} and np.isfinite(cleaned).all()
 
 
 def test_spectrum_frequency_of_a_known_signal():
@@ -91,8 +101,11 @@ def _flagged(result) -> set:
 
 def _moment_error(result, clean) -> float:
     """Largest difference of the hip, knee and ankle moments of both sides from the clean run's,
-    over their common frames, relative to the clean moment's peak."""
+    over their common frames but the first and last two, relative to the clean moment's peak.
+    (At the trial's first frame a plate's force crosses the 20 N contact threshold: a gain of
+    0.95 moves that one frame's moments by half their peak, the next frame's by 3 %.)"""
     common, a, b = np.intersect1d(np.round(result.t, 6), np.round(clean.t, 6), return_indices=True)
+    a, b = a[2:-2], b[2:-2]
     worst = 0.0
     for s in clean.sides:
         m, m0 = result.joint_moments("mass_orthogonal", s), clean.joint_moments("mass_orthogonal", s)
@@ -116,7 +129,8 @@ def _with_plates(plates, gain=1.0, vertical_gain=None):
 def test_the_untouched_walking_trial_passes_every_check(walking):
     _, clean = walking
     assert clean.status == "ok" and not _flagged(clean)
-    assert set(_status(clean).values()) == {"ok"}  # nothing repaired either
+    assert set(_status(clean).values()) == {"ok", "not applicable"}  # nothing repaired either
+    assert _status(clean)["longest_fill_ms"] == "not applicable"
     assert clean.summary()["status"] == "ok"
 
 
@@ -157,15 +171,19 @@ def test_a_wrong_mass_is_flagged_with_the_mass_the_plates_carry():
 @pytest.mark.slow
 def test_zero_filled_dropouts_are_filled_as_gaps(walking):
     """Five frames of R.ASIS at the origin: repaired (said, with the file frames), moments within
-    2 % of the clean run's, not flagged."""
+    2 % of the clean run's; flagged as a fill longer than a quarter period of the markers'
+    cut-off (83 ms); one frame (17 ms) is not."""
     ex, clean = walking
     pos = ex.markers.positions.copy()
     pos[60:65, ex.markers.index("R.ASIS")] = 0.0
     r = _run(ex, markers=replace(ex.markers, positions=pos))
-    assert _status(r)["markers_at_origin"] == "repaired" and not _flagged(r)
+    assert _status(r)["markers_at_origin"] == "repaired" and _flagged(r) == {"longest_fill_ms"}
     assert "R.ASIS at file frames 60–64" in r.checks["plausibility"]["markers_at_origin"]["detail"]
     assert any(w.startswith("markers_at_origin repaired") for w in r.warnings)
     assert _moment_error(r, clean) < 0.02
+    pos[61:65, ex.markers.index("R.ASIS")] = ex.markers.positions[61:65, ex.markers.index("R.ASIS")]
+    r = _run(ex, markers=replace(ex.markers, positions=pos))
+    assert _status(r)["markers_at_origin"] == "repaired" and not _flagged(r)
 
 
 @pytest.mark.slow
@@ -300,3 +318,69 @@ def test_scaled_plates_are_never_quietly_wrong(walking, gain, plate):
     ex, clean = walking
     plates = [_with_plates([p], gain)[0] if plate in (None, i) else p for i, p in enumerate(ex.plates)]
     _never_quietly_wrong(_run(ex, plates=plates), clean)
+
+
+# ---- what the commands say -------------------------------------------------------------------
+
+DATA = resources.files("gaitjax.examples") / "data" / "opensim_subject01"
+COHORT = """\
+[subjects.S01]
+mass = 72.6
+height = 1.8
+static = "subject01_static.trc"
+marker_map = "opensim-gait2354"
+[subjects.S01.trials.walk1]
+markers = "subject01_walk1.trc"
+forces = "subject01_walk1_grf.mot"
+
+[subjects.S02]
+mass = 160.0
+height = 1.8
+static = "subject01_static.trc"
+marker_map = "opensim-gait2354"
+[subjects.S02.trials.walk1]
+markers = "subject01_walk1.trc"
+forces = "subject01_walk1_grf.mot"
+"""
+
+
+@pytest.mark.slow
+def test_analyze_and_batch_report_a_flagged_trial(walking, tmp_path, capsys):
+    """The walking trial, and the same files with a mass in pounds: ``analyze`` writes the
+    outputs, warns in one line per check and says the status; ``batch`` reports the trial
+    flagged (exit 0: it was analysed), its flags and check values in ``summary.csv``, and keeps
+    its strides out of the cohort's cycles."""
+    import csv
+    import json
+    import shutil
+
+    from gaitjax.cli import main
+
+    assert main(["analyze", "--example", "walking", "--mass", "160", "--out", str(tmp_path / "one")]) == 0
+    said = capsys.readouterr().out
+    assert re.search(r"\nwarning: stance_force_bw flagged \(0\.3\d* body weight, limit 0\.5–3\): mean vertical", said)
+    summary = json.loads((tmp_path / "one" / "summary.json").read_text())
+    flags = [n for n, c in summary["checks"]["plausibility"].items() if c["status"] == "flagged"]
+    assert {"stance_force_bw", "residual_mean_bw"} <= set(flags) and summary["status"] == "flagged"
+    assert f"status: flagged ({', '.join(flags)}): the numbers are written" in said
+    assert summary["checks"]["plausibility"]["stance_force_bw"]["limit"] == [0.5, 3.0]
+
+    for name in ("subject01_walk1.trc", "subject01_walk1_grf.mot", "subject01_walk1_grf.xml", "subject01_static.trc"):
+        shutil.copy(DATA / name, tmp_path / name)
+    (tmp_path / "cohort.toml").write_text(COHORT)
+    out = tmp_path / "out"
+    assert main(["batch", str(tmp_path / "cohort.toml"), "--out", str(out), "--no-progress"]) == 0
+    said = capsys.readouterr().out
+    assert f"flagged: S02/walk1: {'; '.join(flags)} (see summary.json" in said
+    assert "2 of 2 trials analysed (0 already complete), 1 flagged, 0 failed" in said
+    with open(out / "cohort" / "summary.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [(r["subject"], r["status"], r["flags"]) for r in rows] == [
+        ("S01", "ok", ""),
+        ("S02", "flagged", "; ".join(flags)),
+    ]
+    assert float(rows[1]["check_residual_mean_bw"]) > 0.1 >= abs(float(rows[0]["check_residual_mean_bw"]))
+    with open(out / "cohort" / "cycles.csv", newline="") as fh:
+        assert {r[0] for r in list(csv.reader(fh))[1:]} == {"S01"}
+    assert main(["batch", str(tmp_path / "cohort.toml"), "--out", str(out), "--no-progress"]) == 0
+    assert "(2 already complete), 1 flagged" in capsys.readouterr().out  # a flagged trial is complete

@@ -33,8 +33,10 @@ filters them, and it has no step 2):
    not go through (measured in `tests/test_pipeline_isb.py` and notebook 02). Then
    ``Φ_qᵀ λ = g − M q̈ − …`` with gravity and the ground load on each foot, for every variant
    of `VARIANTS`.
-6. **Checks** (`checks`) and the **result** (`result.Result`): joint moments, reactions,
-   residuals, the frames any solve flagged, and plain numbers on the run's quality.
+6. **Checks** (`checks`, `plausibility`) and the **result** (`result.Result`): joint moments,
+   reactions, residuals, the frames any solve flagged, plain numbers on the run's quality, and
+   a lab trial's physical plausibility (docs/method.md §15: markers at the origin or jumping
+   are made gaps in step 1; the rest flags the result, `Result.status`).
 
 `gaitjax.fitting.fit_subject` then optionally fits segment masses and centres of mass to the
 base residuals. Core math stays in `gaitjax.kinematics`, `gaitjax.dynamics` and

@@ -107,10 +107,9 @@ def condition_markers(trial: MarkerTrial, needed, *, max_gap: float, cutoff, sea
     (`spectrum_frequency`), for `plausibility_checks`."""
     cols = [trial.index(n) for n in needed]
     positions = trial.positions.copy()
-    positions[:, cols], conditioning = marker_defects(positions[:, cols], trial.rate, needed)
-    lab, first, dropped = trim_to_seen(
-        replace(trial, positions=positions), needed, max(1, int(round(max_gap * trial.rate)))
-    )
+    gap = max(1, int(round(max_gap * trial.rate)))
+    positions[:, cols], conditioning = marker_defects(positions[:, cols], trial.rate, needed, gap)
+    lab, first, dropped = trim_to_seen(replace(trial, positions=positions), needed, gap)
     cols = [lab.index(n) for n in needed]
     coordinates = [f"{n} {axis}" for n in needed for axis in "xyz"]  # the file's axes
     conditioning |= {"spectrum_99_hz": spectrum_frequency(lab.positions[:, cols], lab.rate), "rate_hz": lab.rate}

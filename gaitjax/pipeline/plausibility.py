@@ -31,9 +31,11 @@ G = 9.81
 
 #: The thresholds, with their units; docs/method.md §15 gives the reasons.
 LIMITS = {
-    "marker_acceleration_m_s2": 300.0,  # ≈ 30 g: twice the shank's impact peaks in running
+    "marker_acceleration_m_s2": 150.0,  # ≈ 15 g: the top of the shank's impact peaks in running
     "jump_noise_factor": 10.0,  # × the median second difference: the noise floor of a jump
+    "cluster_rigidity_mm": 10.0,  # a cluster's rigid fit, RMS over its markers, in any frame
     "point_fit_rms_mm": 100.0,  # consistent point vs its marker estimate, RMS per point
+    # longest_fill_ms: a quarter period of the markers' cut-off, 1 / (4 f_c), set per trial
     "segment_length_mm": 25.0,  # bone segments, trial − static
     "stance_force_bw": (0.5, 3.0),  # mean vertical force over a foot's complete stance / body weight
     "residual_mean_bw": 0.1,  # |mean vertical base residual| where every foot's load is measured
@@ -65,44 +67,70 @@ def refuse_reversed_plates(plates) -> None:
             )
 
 
-def marker_defects(positions: np.ndarray, rate: float, names) -> tuple[np.ndarray, dict]:
+def marker_defects(positions: np.ndarray, rate: float, names, max_gap: int) -> tuple[np.ndarray, dict]:
     """Marker frames that cannot be data, set to NaN so that gap filling treats them: a marker
-    exactly at the lab origin (the 0, 0, 0 many exporters write for a lost marker), and a frame
-    farther from the mean of its two neighbours than a body's acceleration allows
-    (``|x_i − (x_{i−1} + x_{i+1})/2| = |a| Δt²/2`` above `LIMITS` ``marker_acceleration_m_s2``,
-    plus `jump_noise_factor` × the trial's median of it, the noise floor).
+    exactly at the lab origin (the 0, 0, 0 many exporters write for a lost marker), and frames
+    that jumped. A frame's deviation ``|x_i − (x_{i−1} + x_{i+1})/2| = |a| Δt²/2`` is suspect
+    above `LIMITS` ``marker_acceleration_m_s2`` plus `jump_noise_factor` × the trial's median
+    deviation (the noise floor). Suspect frames of a marker less than `max_gap` frames apart
+    form one event: one frame alone is a spike (made a gap); a run from a jump to the jump back
+    (a spike's neighbours, or a plateau's first and last frames and theirs) has its inner frames
+    made gaps; two adjacent suspects are a jump that does not come back, which of its sides is
+    right cannot be told (kept, and flagged). A run of these frames with fewer frames between it
+    and an end of the trial than its own length is made a gap to that end, and so trimmed with it
+    (a spline across it would extrapolate).
 
-    **Arguments:** `positions` `(T, M, 3)` m (NaN: missing); `rate` Hz; `names` the `M` markers.
-    **Returns:** ``(positions with those frames NaN, {"markers_at_origin": …, "marker_jumps": …})``,
-    each with the file's frames per marker."""
+    **Arguments:** `positions` `(T, M, 3)` m (NaN: missing); `rate` Hz; `names` the `M` markers;
+    `max_gap` frames. **Returns:** ``(positions with those frames NaN, {"markers_at_origin": …,
+    "marker_jumps": …})``, each with the file's frames per marker."""
     x = np.array(positions, dtype=np.float64)
     origin = np.all(x == 0.0, axis=2)
     x[origin] = np.nan
     dev = _deviation(x)
     finite = dev[np.isfinite(dev)]
     floor = float(np.median(finite)) if finite.size else 0.0
-    largest = float(np.nanmax(dev, initial=0.0)) if finite.size else 0.0
+    largest = float(np.max(finite, initial=0.0))
     limit = LIMITS["marker_acceleration_m_s2"] / (2.0 * rate**2) + LIMITS["jump_noise_factor"] * floor
+    suspect = np.nan_to_num(dev, nan=0.0) > limit
     jumped = np.zeros(origin.shape, dtype=bool)
-    for _ in range(len(x)):  # the worst frames first: a spike's neighbours deviate by half as much
-        d = np.nan_to_num(dev, nan=0.0)
-        peak = np.maximum(np.roll(d, 1, axis=0), np.roll(d, -1, axis=0))
-        new = (d > limit) & (d >= peak)
-        if not new.any():
-            break
-        jumped |= new
-        x[new] = np.nan
-        dev = _deviation(x)
+    steps = np.zeros(origin.shape, dtype=bool)
+    for m in np.flatnonzero(suspect.any(axis=0)):
+        frames = np.flatnonzero(suspect[:, m])
+        for run in np.split(frames, np.flatnonzero(np.diff(frames) > max_gap) + 1):
+            first, last = run[0], run[-1]
+            if first == last:
+                jumped[first, m] = True
+            elif last - first == 1:
+                steps[first : last + 1, m] = True
+            else:
+                jumped[first + 1 : last, m] = True
+    x[jumped] = np.nan
+    bad = origin | jumped
+    for m in np.flatnonzero(bad.any(axis=0)):  # too near an end for a spline to span: dropped with it
+        for first, last in _runs(bad[:, m]):
+            if first < last - first + 1:
+                x[: last + 1, m] = np.nan
+            if len(x) - 1 - last < last - first + 1:
+                x[first:, m] = np.nan
+    runs = [last - first + 1 for m in range(bad.shape[1]) for first, last in _runs(bad[:, m])]
     per = lambda mask: {n: frame_ranges(np.flatnonzero(mask[:, i])) for i, n in enumerate(names) if mask[:, i].any()}  # noqa: E731
     return x, {
+        "longest_run_frames": max(runs, default=0),
         "markers_at_origin": {"frames": int(origin.sum()), "markers": per(origin)},
         "marker_jumps": {
             "frames": int(jumped.sum()),
             "largest_mm": 1e3 * largest,
             "limit_mm": float(1e3 * limit),
             "markers": per(jumped),
+            "steps": per(steps),
         },
     }
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """``(first, last)`` of each run of `True` in a 1-D bool array, inclusive."""
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1, strict=True))
 
 
 def _deviation(x: np.ndarray) -> np.ndarray:
@@ -149,15 +177,43 @@ def plausibility_checks(result, reactions, plates, conditioning: dict, mass: flo
         f"(or trimmed at the ends): {listed(origin['markers'])}",
         "repaired",
     )
+    steps = jumps["steps"]
     checks["marker_jumps"] = _check(
         round(jumps["largest_mm"], 1),
         round(jumps["limit_mm"], 1),
         "mm",
-        jumps["frames"] > 0,
-        f"marker frames farther from their neighbours' mean than {LIMITS['marker_acceleration_m_s2']:g} m/s² "
-        f"allows, treated as gaps and filled: {listed(jumps['markers'])}",
-        "repaired",
+        jumps["frames"] > 0 or bool(steps),
+        (
+            f"marker frames farther from their neighbours' mean than {LIMITS['marker_acceleration_m_s2']:g} m/s² "
+            f"allows, treated as gaps and filled: {listed(jumps['markers']) or 'none'}"
+        )
+        + (
+            f"; jumps that do not come back (which side is right cannot be told): {listed(steps)}: check these "
+            "markers' labels, or trim the trial"
+            if steps
+            else ""
+        ),
+        "flagged" if steps else "repaired",
     )
+    limit = 1e3 / (4.0 * result.cutoff)
+    longest = 1e3 * conditioning["longest_run_frames"] / conditioning["rate_hz"]
+    if longest > 0:
+        checks["longest_fill_ms"] = _check(
+            round(longest, 1),
+            round(limit, 1),
+            "ms",
+            longest > limit,
+            "the longest run of marker frames above made a gap and filled by spline"
+            + (
+                f", longer than a quarter period of the markers' cut-off ({result.cutoff:.2f} Hz), over which a spline "
+                "no longer follows their motion: the moments near those frames may be wrong; fill them in your "
+                "tracking software, or trim the trial"
+                if longest > limit
+                else ""
+            ),
+        )
+    else:
+        checks["longest_fill_ms"] = _na(round(limit, 1), "ms", "no marker frame made a gap")
     f99 = conditioning["spectrum_99_hz"]
     lo, hi = LIMITS["spectrum_99_hz"]
     checks["spectrum_99_hz"] = _check(
@@ -168,10 +224,37 @@ def plausibility_checks(result, reactions, plates, conditioning: dict, mass: flo
         f"99 % of the markers' power lies below {f99:.2f} Hz at the file's rate {conditioning['rate_hz']:g} Hz; "
         "gait's lies within 0.5–15 Hz: check the rate or the time column's unit",
     )
+    checks |= _cluster_check(result.landmarks)
     checks |= _fit_checks(result, static_lengths)
     checks |= _plate_checks(result, reactions, plates, weight)
     checks |= _dynamics_checks(result, mass, weight)
     return checks
+
+
+def _cluster_check(landmarks) -> dict:
+    """How far each technical cluster is from rigid (its markers' RMS distance from the rigid
+    fit of the static trial's, per frame)."""
+    limit = LIMITS["cluster_rigidity_mm"]
+    rms = {n: 1e3 * np.asarray(r) for n, r in landmarks.cluster_rms.items()}
+    if not rms:
+        return {"cluster_rigidity_mm": _na(limit, "mm", "no marker cluster in the map")}
+    worst = max(rms, key=lambda n: np.nanmax(rms[n]))
+    bad = [f"{n} at frames {frame_ranges(np.flatnonzero(r > limit))}" for n, r in rms.items() if np.any(r > limit)]
+    return {
+        "cluster_rigidity_mm": _check(
+            round(float(np.nanmax(rms[worst])), 2),
+            limit,
+            "mm",
+            bool(bad),
+            f"the marker clusters' RMS distance from a rigid fit, worst frame: {worst}"
+            + (
+                f"; beyond the limit: {'; '.join(bad)}: a marker of the cluster moved on the segment or is "
+                "mislabelled there"
+                if bad
+                else ""
+            ),
+        )
+    }
 
 
 def _fit_checks(result, static_lengths) -> dict:

@@ -42,7 +42,8 @@ class Result:
     - `joints`: side → ``hip``/``knee``/``ankle`` → (column key, sign that makes it positive in
       extension / plantarflexion, for Winter's support moment).
     - `subject`: what was analysed (files, model, height, mass); `checks`: plain numbers of
-      the run's quality checks; `landmarks`: the `Landmarks` of a lab trial (else ``None``).
+      the run's quality checks (a lab trial's plausibility checks under ``"plausibility"``,
+      docs/method.md §15; `status`); `landmarks`: the `Landmarks` of a lab trial (else ``None``).
     - `angles`: `(T, n_dof)` driver values for reports (rad; base positions m);
       `timings`: stage → seconds (wall clock, compilation included).
     - `warnings`: sentences on what the run could not decide well (a residual-analysis
