@@ -201,8 +201,11 @@ def test_a_programs_source_is_what_it_imports():
                 if origin.startswith("gaitjax.") and callable(value):
                     assert programs._module_file(origin) in files, (name, module, origin)
         assert files <= module_of
-        assert not any(part in {"io", "pipeline", "batch", "fitting"} or p.name == "report.py"
-                       for p in files for part in p.relative_to(programs._PACKAGE).parts), name
+        assert not any(
+            part in {"io", "pipeline", "batch", "fitting"} or p.name == "report.py"
+            for p in files
+            for part in p.relative_to(programs._PACKAGE).parts
+        ), name
 
 
 def test_an_edit_outside_a_programs_closure_keeps_its_entries(tmp_path, monkeypatch):

@@ -56,16 +56,29 @@ def test_the_files_are_found():
 
 @pytest.mark.parametrize(
     "line",
-    ["as issue 13 asked", "Issues 14 and 15", "the issue's numbers", "unlike the previous session",
-     "this session's change", "in an earlier round of work"],
+    [
+        "as issue 13 asked",
+        "Issues 14 and 15",
+        "the issue's numbers",
+        "unlike the previous session",
+        "this session's change",
+        "in an earlier round of work",
+    ],
 )
 def test_the_phrases_are_recognised(line):
     regex = re.compile("|".join(f"(?:{p})" for p in PROCESS), re.IGNORECASE)
     assert regex.search(line)
 
 
-@pytest.mark.parametrize("line", ['@pytest.fixture(scope="session")', "def pytest_sessionstart(session):",
-                                  "solver issues a warning", "result.issues"])
+@pytest.mark.parametrize(
+    "line",
+    [
+        '@pytest.fixture(scope="session")',
+        "def pytest_sessionstart(session):",
+        "solver issues a warning",
+        "result.issues",
+    ],
+)
 def test_the_project_vocabulary_passes(line):
     regex = re.compile("|".join(f"(?:{p})" for p in PROCESS), re.IGNORECASE)
     assert not regex.search(line)

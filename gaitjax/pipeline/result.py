@@ -12,6 +12,7 @@ from ..dynamics.jcs import JOINTS, leg_joint_moments
 from ..kinematics import KinematicsSolution, driver_histories
 from ..kinematics.measure import frame_ranges
 from ..signal import ResidualAnalysis, WhitenessAnalysis
+from .plausibility import status as plausibility_status
 
 __all__ = ["Result", "VARIANTS", "flag_warnings", "residual_summary"]
 
@@ -44,7 +45,8 @@ class Result:
     - `joints`: side → ``hip``/``knee``/``ankle`` → (column key, sign that makes it positive in
       extension / plantarflexion, for Winter's support moment).
     - `subject`: what was analysed (files, model, height, mass); `checks`: plain numbers of
-      the run's quality checks; `landmarks`: the `Landmarks` of a lab trial (else ``None``).
+      the run's quality checks (a lab trial's plausibility checks under ``"plausibility"``,
+      docs/method.md §16; `status`); `landmarks`: the `Landmarks` of a lab trial (else ``None``).
     - `angles`: `(T, n_dof)` driver values for reports (rad; base positions m);
       `timings`: stage → seconds (wall clock, compilation included).
     - `warnings`: sentences on what the run could not decide well (a cut-off chosen at an end
@@ -100,6 +102,12 @@ class Result:
         return replace(result, warnings=tuple(warnings) + flag_warnings(result))
 
     @property
+    def status(self) -> str:
+        """``"flagged"`` when a plausibility check of a lab trial failed (`checks["plausibility"]`,
+        docs/method.md §16: the numbers may be wrong), else ``"ok"``."""
+        return plausibility_status(self.checks.get("plausibility", {}))
+
+    @property
     def sides(self) -> tuple[str, ...]:
         return tuple(self.joints)
 
@@ -140,6 +148,7 @@ class Result:
         """Plain numbers for `summary.json`."""
         k = self.kinematics
         out = {
+            "status": self.status,
             "subject": dict(self.subject),
             "frames": len(self.t),
             "rate_hz": float(1.0 / np.median(np.diff(self.t))),
