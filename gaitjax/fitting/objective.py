@@ -43,7 +43,7 @@ from ..kinematics.constraints import base_frame, driver_values
 from ..kinematics.measure import check_times, check_vectors, measured_coordinates, require_x64, stack_points
 from ..kinematics.solve import resolve_method
 from ..model import Model, Topology
-from ..signal.spline import fit_spline
+from ..signal.spline import bspline_basis, fit_spline
 from .parameters import KINDS, Bounds, Parameters
 from .projection import frame_kinematics
 
@@ -69,21 +69,43 @@ class Trial:
 
     **Fields:** `t` `(T,)`; `points` `(T, P, 3)` measured points (m); `vectors` `(T, V, 3)` the
     measured unit vectors flagged in static `given` (zero elsewhere); `loads` `Loads` or
-    ``None`` (gravity only)."""
+    ``None`` (gravity only); `basis` `(3, T, K)` the cubic B-splines of the `driver_spline`
+    corrections and their rates at the frames (`gaitjax.signal.spline.bspline_basis`);
+    `residual_frames` `(T,)` each frame's weight in the residual terms (1: its loads are
+    measured whole; 0: a foot stands beside the plates, its unmeasured load no error)."""
 
     t: jax.Array
     points: jax.Array
     vectors: jax.Array
     loads: Loads | None
+    basis: jax.Array | None = None
+    residual_frames: jax.Array | None = None
     given: tuple[bool, ...] = field(default=())
 
 
-jax.tree_util.register_dataclass(Trial, data_fields=["t", "points", "vectors", "loads"], meta_fields=["given"])
+jax.tree_util.register_dataclass(
+    Trial, data_fields=["t", "points", "vectors", "loads", "basis", "residual_frames"], meta_fields=["given"]
+)
+
+#: Default knot spacing (s) of the `driver_spline` corrections.
+KNOT_SPACING = 0.08
 
 
-def make_trial(topology: Topology, points: Mapping[str, np.ndarray], t, loads: Loads | None = None) -> Trial:
+def make_trial(
+    topology: Topology,
+    points: Mapping[str, np.ndarray],
+    t,
+    loads: Loads | None = None,
+    *,
+    residual_frames=None,
+    knot_spacing: float = KNOT_SPACING,
+) -> Trial:
     """A `Trial` from name → `(T, 3)` trajectories (as `consistent_kinematics` takes them) and
-    optional `Loads` of the same frames (`gaitjax.dynamics.make_loads`)."""
+    optional `Loads` of the same frames (`gaitjax.dynamics.make_loads`).
+
+    `residual_frames`: `(T,)` bool or weights, the frames whose base residuals enter the
+    objective (default all; a lab trial's: `gaitjax.pipeline.checks.measured_frames`);
+    `knot_spacing`: of the `driver_spline` corrections' B-splines (s)."""
     require_x64()
     P, V, given = stack_points(topology, points)
     t = check_times(t, P.shape[0])
@@ -91,7 +113,11 @@ def make_trial(topology: Topology, points: Mapping[str, np.ndarray], t, loads: L
     check_vectors(topology, np.asarray(flags))
     if loads is not None and loads.n_frames != len(t):
         raise ValueError(f"the loads have {loads.n_frames} frames but the points {len(t)}")
-    return Trial(jnp.asarray(t), jnp.asarray(P), jnp.asarray(V), loads, given)
+    frames = np.ones(len(t)) if residual_frames is None else np.asarray(residual_frames, dtype=float)
+    if frames.shape != (len(t),) or not (frames >= 0).all() or not frames.any():
+        raise ValueError(f"residual_frames must be {len(t)} nonnegative weights (or bools), not all zero")
+    basis = jnp.asarray(bspline_basis(np.asarray(t), knot_spacing))
+    return Trial(jnp.asarray(t), jnp.asarray(P), jnp.asarray(V), loads, basis, jnp.asarray(frames), given)
 
 
 @dataclass(frozen=True)
@@ -114,11 +140,22 @@ class Weights:
 
 #: Scale ``s`` of each kind: the unit the optimizer sees (and the priors' width). For `mass`
 #: a fraction of each group's table mass.
-SCALES = dict(lengths=0.01, angles=0.01, offsets=0.01, mass=0.1, com=0.01, gyration=0.1, drivers=0.01)
+SCALES = dict(
+    lengths=0.01, angles=0.01, offsets=0.01, mass=0.1, com=0.01, gyration=0.1, drivers=0.01, driver_spline=0.01
+)
 
 #: Default `FitProblem.bounds`: ``(lower, upper)`` around the reference, relative (×) for
 #: lengths and mass, absolute (±) otherwise.
-BOUNDS = dict(lengths=(0.8, 1.2), angles=0.2, offsets=0.05, mass=(0.5, 1.5), com=0.05, gyration=(0.5, 1.5), drivers=0.2)
+BOUNDS = dict(
+    lengths=(0.8, 1.2),
+    angles=0.2,
+    offsets=0.05,
+    mass=(0.5, 1.5),
+    com=0.05,
+    gyration=(0.5, 1.5),
+    drivers=0.2,
+    driver_spline=0.1,
+)
 
 
 # ---------------------------------------------------------------------- the problem
@@ -132,7 +169,7 @@ class FitProblem:
     static: `weights` (a change recompiles), `group_of` `(B,)` (each body's mass group, −1: none), `groups`
     (group names), `method`, `tol`, `max_iter`, `unrolled` (0: implicit derivatives of the
     projection; n > 0: n Newton steps, differentiated through), `derivatives` (see
-    `fit_problem`)."""
+    `fit_problem`), `hold_mass` (the groups' masses rescaled to their table total)."""
 
     model: Model
     inertia: BodyInertia | None
@@ -148,6 +185,7 @@ class FitProblem:
     max_iter: int = 20
     unrolled: int = 0
     derivatives: str = "consistent"
+    hold_mass: bool = False
 
     @property
     def free(self) -> tuple[str, ...]:
@@ -206,7 +244,7 @@ class FitProblem:
 jax.tree_util.register_dataclass(
     FitProblem,
     data_fields=["model", "inertia", "trials", "reference", "scales", "gravity"],
-    meta_fields=["weights", "group_of", "groups", "method", "tol", "max_iter", "unrolled", "derivatives"],
+    meta_fields=["weights", "group_of", "groups", "method", "tol", "max_iter", "unrolled", "derivatives", "hold_mass"],
 )
 
 
@@ -241,6 +279,7 @@ def fit_problem(
     max_iter: int = 20,
     unrolled: int = 0,
     derivatives: str = "consistent",
+    hold_mass: bool = False,
 ) -> FitProblem:
     """Set up a fit of `free` kinds of parameters to `trials` of one subject.
 
@@ -263,6 +302,9 @@ def fit_problem(
       the paper's) or ``"mass_orthogonal"`` (the measured coordinates' spline derivatives
       projected onto the rigid-body rows in the metric of ``M(p)`` at ``q*``,
       `gaitjax.dynamics.mass_orthogonal_kinematics`).
+    - `hold_mass`: the fitted group masses ``m_g`` enter as ``m_g Σ m⁰ / Σ m`` (``m⁰`` the
+      table's), so the body's total mass stays the table's (the subject's weighed mass) and
+      the fit only moves mass between segments.
 
     **Returns:** a `FitProblem`.
     """
@@ -284,7 +326,7 @@ def fit_problem(
     if derivatives not in ("consistent", "mass_orthogonal"):
         raise ValueError(f"derivatives must be 'consistent' or 'mass_orthogonal', got {derivatives!r}")
     dynamic_terms = inertia is not None and bool(weights.force or weights.moment)
-    if derivatives == "mass_orthogonal" and "drivers" in free and dynamic_terms:
+    if derivatives == "mass_orthogonal" and {"drivers", "driver_spline"} & set(free) and dynamic_terms:
         raise ValueError(
             "driver corrections move the positions but not the measured coordinates' derivatives "
             "that derivatives='mass_orthogonal' projects: fit them with derivatives='consistent'"
@@ -316,6 +358,7 @@ def fit_problem(
         com=None if inertia is None else inertia.com,
         gyration=jnp.ones(len(group_names)),
         drivers=tuple(jnp.zeros((len(tr.t), topo.n_dof)) for tr in trials),
+        driver_spline=tuple(jnp.zeros((tr.basis.shape[2], topo.n_dof)) for tr in trials),
     )
     if {"mass", "gyration"} & set(free) and (table_mass <= 0).any():
         empty = [group_names[i] for i in np.nonzero(np.asarray(table_mass) <= 0)[0]]
@@ -340,6 +383,7 @@ def fit_problem(
         max_iter=max_iter,
         unrolled=unrolled,
         derivatives=derivatives,
+        hold_mass=hold_mass,
     )
 
 
@@ -371,7 +415,9 @@ def _apply(problem: FitProblem, params: Parameters) -> tuple[Model, BodyInertia 
     in_group = group >= 0
     factor = jnp.ones_like(table.mass)
     if params.mass is not None:
-        ratio = params.mass / _table_group_mass(table, problem.group_of, len(problem.groups))
+        table_mass = _table_group_mass(table, problem.group_of, len(problem.groups))
+        mass = params.mass * (jnp.sum(table_mass) / jnp.sum(params.mass)) if problem.hold_mass else params.mass
+        ratio = mass / table_mass
         factor = jnp.where(in_group, ratio[np.maximum(group, 0)], 1.0)
     gyration = 1.0
     if params.gyration is not None:
@@ -405,7 +451,7 @@ def _offset_vectors(topology: Topology, X: jax.Array, offsets: jax.Array) -> jax
     return jnp.einsum("tpij,pj->tpi", frames, offsets)
 
 
-def _trial(problem: FitProblem, model: Model, inertia, offsets, drivers, trial: Trial) -> dict[str, jax.Array]:
+def _trial(problem: FitProblem, model: Model, inertia, offsets, drivers, smooth, trial: Trial) -> dict[str, jax.Array]:
     """Per-frame results of one trial at the given model (see `FitProblem.evaluate`)."""
     topo = model.topology
     T, P = trial.points.shape[:2]
@@ -420,6 +466,9 @@ def _trial(problem: FitProblem, model: Model, inertia, offsets, drivers, trial: 
     if drivers is not None:
         theta = theta + drivers
     spline = fit_spline(trial.t, theta)
+    theta, theta_d, theta_dd = spline(trial.t), spline(trial.t, 1), spline(trial.t, 2)
+    if smooth is not None:  # δθ, δθ̇, δθ̈ = B c, Ḃ c, B̈ c: one curve
+        theta, theta_d, theta_dd = (theta + b @ smooth for theta, b in zip((theta, theta_d, theta_dd), trial.basis))
     frame = partial(
         frame_kinematics,
         model,
@@ -429,11 +478,9 @@ def _trial(problem: FitProblem, model: Model, inertia, offsets, drivers, trial: 
         unrolled=problem.unrolled,
     )
     if problem.dynamics and problem.derivatives == "consistent":
-        q, qd, qdd, err = jax.vmap(lambda th, q, a, b: frame(th, q, rates=(a, b)))(
-            spline(trial.t), q0, spline(trial.t, 1), spline(trial.t, 2)
-        )
+        q, qd, qdd, err = jax.vmap(lambda th, q, a, b: frame(th, q, rates=(a, b)))(theta, q0, theta_d, theta_dd)
     else:
-        q, qd, qdd, err = jax.vmap(frame)(spline(trial.t), q0)
+        q, qd, qdd, err = jax.vmap(frame)(theta, q0)
     if problem.dynamics and problem.derivatives == "mass_orthogonal":
         measured_spline = fit_spline(trial.t, q0)
         qd, qdd, *_ = jax.vmap(partial(projection_frame, model, inertia, method=problem.method))(
@@ -459,14 +506,18 @@ def objective(problem: FitProblem, params: Parameters):
     results = _trials(problem, model, inertia, params)
     frames = sum(r["q"].shape[0] for r in results)
     n_points = model.topology.n_points
+    measured = sum(jnp.sum(trial.residual_frames) for trial in problem.trials)
 
     def mean(key):
         return sum(jnp.sum(r[key] ** 2) for r in results) / frames
 
+    def measured_mean(key):  # over the frames whose loads are measured (`Trial.residual_frames`)
+        return sum(jnp.sum(tr.residual_frames @ r[key] ** 2) for r, tr in zip(results, problem.trials)) / measured
+
     terms = dict(tracking=w.tracking * mean("point_error") / (n_points * w.point_scale**2))
     zero = jnp.zeros(())
-    terms["force"] = w.force * mean("base_force") / w.force_scale**2 if problem.dynamics else zero
-    terms["moment"] = w.moment * mean("base_moment") / w.moment_scale**2 if problem.dynamics else zero
+    terms["force"] = w.force * measured_mean("base_force") / w.force_scale**2 if problem.dynamics else zero
+    terms["moment"] = w.moment * measured_mean("base_moment") / w.moment_scale**2 if problem.dynamics else zero
     deviation = params.map(lambda _, p, ref, s: ((p - ref) / s) ** 2, problem.reference, problem.scales)
     terms["prior"] = w.prior * deviation.total()
     worst = jnp.max(jnp.stack([jnp.max(r["phi_max"]) for r in results]))
@@ -490,8 +541,10 @@ def _evaluate(problem: FitProblem, params: Parameters):
 
 
 def _trials(problem: FitProblem, model: Model, inertia, params: Parameters):
-    drivers = (None,) * len(problem.trials) if params.drivers is None else params.drivers
+    none = (None,) * len(problem.trials)
+    drivers = none if params.drivers is None else params.drivers
+    smooth = none if params.driver_spline is None else params.driver_spline
     return [
-        _trial(problem, model, inertia, params.offsets, d, trial)
-        for d, trial in zip(drivers, problem.trials, strict=True)
+        _trial(problem, model, inertia, params.offsets, d, c, trial)
+        for d, c, trial in zip(drivers, smooth, problem.trials, strict=True)
     ]

@@ -12,10 +12,15 @@ from the problem's model or inertia table). Physical units throughout:
 | `com` | `(B, 3)` | centre of mass of each body, body frame (m) |
 | `gyration` | `(G,)` | radius-of-gyration factor of each group (1: the table) |
 | `drivers` | `(T, n_dof)` per trial | corrections ``δθ`` of the measured driver histories (rad; m) |
+| `driver_spline` | `(K, n_dof)` per trial | cubic B-spline coefficients ``c`` of smooth corrections ``δθ(t) = B(t) c`` (rad; m) |
 
 `drivers` are nuisance parameters: fitted with the subject's constants, they let every frame's
 pose follow all its points (inverse kinematics) instead of the driver angles measured from a
-few noisy points, whose errors the kinematic chain amplifies.
+few noisy points, whose errors the kinematic chain amplifies. `driver_spline` corrects the
+drivers' histories smoothly instead (`Trial.basis`, knots every 50–100 ms): the corrected
+``θ``, ``θ̇``, ``θ̈`` all come from the one curve, so the projection and the velocity and
+acceleration solves stay exact, and the base residuals respond to the corrections (a dynamics
+pass, `gaitjax.fitting.dynamics_pass`).
 
 Inertia tensors follow the table: ``I_b = (m_b / m_b⁰) k_g² I_b⁰`` (mass and gyration factor
 ``k`` of the body's group), as anthropometric tables give ``I = m (ρ L)²``.
@@ -31,7 +36,7 @@ import jax.numpy as jnp
 
 __all__ = ["KINDS", "Parameters", "Bounds"]
 
-KINDS = ("lengths", "angles", "offsets", "mass", "com", "gyration", "drivers")
+KINDS = ("lengths", "angles", "offsets", "mass", "com", "gyration", "drivers", "driver_spline")
 
 
 @dataclass(frozen=True)
@@ -45,6 +50,7 @@ class Parameters:
     com: jax.Array | None = None
     gyration: jax.Array | None = None
     drivers: tuple[jax.Array, ...] | None = None
+    driver_spline: tuple[jax.Array, ...] | None = None
 
     @property
     def kinds(self) -> tuple[str, ...]:

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-__all__ = ["CubicSpline", "evaluate", "fit_spline", "interpolate", "not_a_knot"]
+__all__ = ["CubicSpline", "bspline_basis", "evaluate", "fit_spline", "interpolate", "not_a_knot"]
 
 
 @jax.tree_util.register_dataclass
@@ -183,3 +183,36 @@ def _tridiagonal_solve(lower, diag, upper, rhs):
     for i in range(n - 2, -1, -1):
         s[i] -= ratio[i] * s[i + 1]
     return s
+
+
+def bspline_basis(t, spacing: float) -> np.ndarray:
+    """Uniform cubic B-splines over ``[t₀, t_{N−1}]`` and their first two derivatives at `t`.
+
+    The knots are ``t₀ + k h`` with ``h`` the largest step ≤ `spacing` (s) that divides the
+    span into ``n ≥ 1`` intervals; there are ``K = n + 3`` basis functions ``B_k``, ``C²``,
+    each nonzero on four intervals. A curve ``Σ_k c_k B_k(t)`` has value, rate and
+    acceleration ``B c``, ``Ḃ c``, ``B̈ c`` (NumPy; no tracing).
+
+    **Returns:** `(3, N, K)`: ``B``, ``Ḃ``, ``B̈``.
+    """
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or len(t) < 2 or not np.all(np.diff(t) > 0):
+        raise ValueError("bspline_basis needs strictly increasing times, at least 2")
+    if not spacing > 0:
+        raise ValueError(f"the knot spacing must be positive, got {spacing}")
+    span = t[-1] - t[0]
+    n = max(1, int(np.ceil(span / spacing - 1e-9)))
+    h = span / n
+    u = (t - t[0]) / h
+    i = np.minimum(np.floor(u).astype(int), n - 1)  # interval; the last time in the last one
+    s = u - i
+    one = np.ones_like(s)
+    # the four uniform cubic pieces on an interval (coefficients i … i+3), and their derivatives
+    value = np.stack([(1 - s) ** 3, 3 * s**3 - 6 * s**2 + 4, -3 * s**3 + 3 * s**2 + 3 * s + 1, s**3]) / 6
+    rate = np.stack([-3 * (1 - s) ** 2, 9 * s**2 - 12 * s, -9 * s**2 + 6 * s + 3, 3 * s**2]) / (6 * h)
+    accel = np.stack([6 * (1 - s), 18 * s - 12 * one, -18 * s + 6 * one, 6 * s]) / (6 * h**2)
+    out = np.zeros((3, len(t), n + 3))
+    rows = np.arange(len(t))
+    for j in range(4):
+        out[:, rows, i + j] = np.stack([value[j], rate[j], accel[j]])
+    return out
