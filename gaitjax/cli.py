@@ -251,7 +251,10 @@ def _analyze(args: argparse.Namespace) -> int:
             from gaitjax.fitting import fit_subject
 
             before = result.summary()["base_residuals"]["mass_orthogonal"]
-            result, fit = fit_subject(result, steps=args.fit_steps, progress=_progress(start))
+            free = ("mass", "com") if args.fit == "segments" else ("mass", "com", "driver_spline")
+            result, fit = fit_subject(result, free=free, steps=args.fit_steps, progress=_progress(start))
+            if args.fit != "segments":
+                before = fit.residuals["before"]
         paths = write_outputs(result, args.out, fit=fit)
     except (ValueError, KeyError, RuntimeError) as e:  # every gaitjax input error is one of these
         print(f"gaitjax analyze: {e}", file=sys.stderr)
@@ -282,9 +285,17 @@ def _analyze(args: argparse.Namespace) -> int:
     if fit is not None:
         after = fit.residuals["after"]
         print(fit.report.summary())
+        where = f" on the measured frames {fit.residuals['frames']}" if fit.frames is not None else ""
         for what, key, unit in (("force", "force_peak_n", "N"), ("moment", "moment_peak_nm", "N·m")):
             b, a = (", ".join(f"{x:.0f}" for x in d[key]) for d in (before, after))
-            print(f"peak base residual {what} (x, y, z) before / after fitting: {b} / {a} {unit}")
+            print(f"peak base residual {what} (x, y, z) before / after fitting{where}: {b} / {a} {unit}")
+        if fit.changes:
+            m, change = fit.changes["marker_rmse_mm"], fit.changes["driver_rms_change"]["per_driver"]
+            angles = [v for d, v in zip(result.model.topology.drivers, change.values()) if d.kind != "position"]
+            print(
+                f"marker RMSE {m['before']:.1f} → {m['after']:.1f} mm; largest RMS joint-angle change "
+                f"{max(angles):.2f}°"
+            )
     _print_warnings(result)
     print(f"wrote {len(paths)} files to {args.out} in {time.perf_counter() - start:.1f} s")
     return 0
@@ -353,9 +364,8 @@ def _batch(args: argparse.Namespace) -> int:
 
 
 def _fit(args: argparse.Namespace) -> int:
-    """`gaitjax analyze --fit`: the analysis with segment masses and centres of mass fitted to
-    the base residuals."""
-    args.fit = True
+    """`gaitjax fit`: `gaitjax analyze --fit` (the dynamics pass unless ``--fit segments``)."""
+    args.fit = args.fit or "motion"
     return _analyze(args)
 
 
@@ -401,7 +411,13 @@ def _analyze_arguments(parser: argparse.ArgumentParser) -> None:
         help="low-pass cut-off of markers and plates, Hz, or 'residual' (Winter's residual analysis)",
     )
     parser.add_argument(
-        "--fit", action="store_true", help="fit segment masses and centres of mass to the base residuals (whole body)"
+        "--fit",
+        nargs="?",
+        const="motion",
+        choices=("motion", "segments"),
+        help="the dynamics pass (whole body): smooth corrections of every joint angle's history, segment masses "
+        "(total held) and centres of mass fitted to the base residuals where the loads are measured and to the "
+        "markers ('motion', the default); 'segments': masses and centres of mass alone",
     )
     parser.add_argument("--fit-steps", type=int, default=150, help="optimizer steps of --fit")
     parser.add_argument(

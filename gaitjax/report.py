@@ -25,7 +25,10 @@ paths = write_outputs(result, "out/")
   or ``kinematic``; `gaitjax.cycles`); `cycles.csv`: hip, knee and ankle moments (N·m, N·m/kg)
   and angles (deg) over each stride, long format (`subject, trial, side, stride, percent,
   variable, value`); `cycles.png`: their mean ± SD per side, toe off marked.
-- with a fit (`gaitjax analyze --fit`): `fit.json`, `fit.png`.
+- with a fit (`gaitjax analyze --fit`): `fit.json`, `fit.png`; after the dynamics pass also
+  `moments_fitted.csv` (the corrected kinematics with the fitted segments) and
+  `kinematics_fitted.csv`, beside the unfitted tables, and the fitted variant's residual
+  columns in `residuals.csv`.
 - `moments.png` (per side: hip, knee, ankle and support moments of the four variants, the
   paper's Figs 10–13), `residuals.png` (base residuals), `constraints.png` (max|Φ|).
 
@@ -90,13 +93,13 @@ def _jcs_table(result: Result) -> Table | None:
     return _table(cols)
 
 
-def _kinematics_table(result: Result) -> Table:
-    k = result.kinematics
+def _kinematics_table(result: Result, variant: str | None = None) -> Table:
+    k = result.kinematics if variant is None else result.variants[variant]
     cols = {"time": (result.t, "s")}
     for name in k.topology.point_names:
         for ax, c in zip("xyz", np.asarray(k.point(name)).T, strict=True):
             cols[f"{name}_{ax}"] = (c, "m")
-    if result.angles is not None:  # anatomical angles of the whole-body model
+    if result.angles is not None and variant is None:  # anatomical angles of the whole-body model
         values, angle_unit = np.asarray(result.angles), "deg"
         values = np.where([d.kind == "position" for d in k.topology.drivers], values, np.degrees(values))
     else:
@@ -174,7 +177,7 @@ def _write_outputs(result: Result, out, truth, fit, subject: str, trial: str | N
         "iterations": (k.iterations, None),
         "converged": (k.converged, None),
     }
-    for v in VARIANTS:
+    for v in VARIANTS + (("fitted",) if "fitted" in result.dynamics else ()):
         d = result.dynamics[v]
         for what, arr, unit in (("force", d.base_force, "N"), ("moment", d.base_moment, "N·m")):
             for i, ax in enumerate("xyz"):
@@ -199,9 +202,12 @@ def _write_outputs(result: Result, out, truth, fit, subject: str, trial: str | N
     _plot_moments(result, path("moments.png"), truth)
     _plot_residuals(result, path("residuals.png"))
     _plot_constraints(result, path("constraints.png"))
+    if "fitted" in result.dynamics:
+        write_csv(path("moments_fitted.csv"), _moments_table(result, "fitted"))
+        write_csv(path("kinematics_fitted.csv"), _kinematics_table(result, "fitted"))
     if fit is not None:
         write_json_summary(path("fit.json"), fit.summary())
-        _plot_fit(fit, path("fit.png"))
+        _plot_fit(fit, path("fit.png"), result)
     return paths
 
 
@@ -255,13 +261,40 @@ def plot_cycles(cycles: GaitCycles, png: str, *, title: str | None = None) -> No
     _save(fig, png)
 
 
-def _plot_fit(fit, png: str) -> None:
-    fig, ax = _figure(figsize=(6, 3.6))
+def _plot_fit(fit, png: str, result: Result) -> None:
+    """The objective's history; after the dynamics pass also the base residual force and
+    moment before (``consistent``) and after (``fitted``), the measured frames shaded, and each
+    driver's RMS change."""
+    if "fitted" not in result.dynamics:
+        fig, ax = _figure(figsize=(6, 3.6))
+        ax.semilogy(np.asarray(fit.report.history))
+        _decades(ax)
+        ax.set_xlabel("step")
+        ax.set_ylabel("objective")
+        ax.set_title(f"fit of {', '.join(fit.free)}: {fit.report.status}", fontsize=9, y=1.0)
+        _save(fig, png)
+        return
+    fig, axes = _figure(2, 2, figsize=(13, 7.2), squeeze=False)
+    ax = axes[0, 0]
     ax.semilogy(np.asarray(fit.report.history))
-    _decades(ax)
     ax.set_xlabel("step")
     ax.set_ylabel("objective")
     ax.set_title(f"fit of {', '.join(fit.free)}: {fit.report.status}", fontsize=9, y=1.0)
+    measured = np.asarray(fit.frames, dtype=float)
+    for ax, what, unit in ((axes[0, 1], "base_force", "N"), (axes[1, 0], "base_moment", "N·m")):
+        for i, (axis, colour) in enumerate(zip("xyz", ("tab:red", "tab:green", "tab:blue"), strict=True)):
+            for v, style, when in (("consistent", ":", "before"), ("fitted", "-", "after")):
+                values = np.asarray(getattr(result.dynamics[v], what))[:, i]
+                ax.plot(result.t, values, style, color=colour, label=f"{axis} {when}")
+        ax.fill_between(result.t, 0, 1, where=measured > 0, transform=ax.get_xaxis_transform(), color="0.92", lw=0)
+        ax.set_xlabel("time (s); shaded: loads measured")
+        ax.set_ylabel(f"{what.replace('_', ' ')} ({unit})")
+        ax.legend(fontsize=7, ncol=3)
+    ax = axes[1, 1]
+    change = fit.changes["driver_rms_change"]["per_driver"]
+    ax.barh(np.arange(len(change)), list(change.values()), color="0.4")
+    ax.set_yticks(np.arange(len(change)), list(change), fontsize=5)
+    ax.set_xlabel("RMS change (deg; mm for the base's position)")
     _save(fig, png)
 
 

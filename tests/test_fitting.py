@@ -12,12 +12,16 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 import pytest
+from functools import partial
+
 from conftest import as_data, exact_trial
 
 import gaitjax
 from gaitjax import fitting
 from gaitjax.dynamics import BodyInertia, Load, inverse_dynamics, make_loads, mass_orthogonal_kinematics
+from gaitjax.kinematics.constraints import driver_values
 from gaitjax.models.whole_body import SEGMENTS, whole_body
+from gaitjax.signal.spline import fit_spline
 from gaitjax.testing import ExactTree
 from gaitjax.testing.models import double_pendulum, smooth_motion
 
@@ -41,7 +45,7 @@ def fd_check(problem, params, grad, kind, seed=0, rel=1e-5):
 
 
 # ---------------------------------------------------------------------- a small model, every kind
-KINEMATIC = ("lengths", "angles", "offsets", "drivers")
+KINEMATIC = ("lengths", "angles", "offsets", "drivers", "driver_spline")
 INERTIAL = ("mass", "com", "gyration")
 NO_DYNAMICS = fitting.Weights(force=0.0, moment=0.0)
 
@@ -115,6 +119,73 @@ def test_mass_orthogonal_derivatives(pendulum_trial):
         fitting.fit_problem(
             tree.model, [trial], inertia=inertia, free=("mass", "drivers"), derivatives="mass_orthogonal"
         )
+
+
+@pytest.fixture(scope="module")
+def pass_problem(pendulum_trial):
+    """The dynamics pass's kinds on the pendulum: smooth driver corrections, masses with their
+    total held, centres of mass; the residual terms on frames 2–9 only."""
+    tree, trial, inertia = pendulum_trial
+    frames = np.zeros(len(trial.t))
+    frames[2:10] = 1.0
+    trial = replace(trial, residual_frames=jnp.asarray(frames))
+    return fitting.fit_problem(
+        tree.model, [trial], inertia=inertia, free=("mass", "com", "driver_spline"), hold_mass=True
+    )
+
+
+def test_dynamics_pass_gradients_match_finite_differences(pass_problem):
+    """B-spline driver corrections through ``q*``, ``q̇``, ``q̈`` and the multipliers, and masses
+    through the held total, against central differences."""
+    params = _away(pass_problem, seed=5)
+    _, grad = pass_problem.value_and_grad(params)
+    for kind in pass_problem.free:
+        fd_check(pass_problem, params, grad, kind)
+
+
+def test_smooth_corrections_are_exact_tree_kinematics(pendulum_trial, pass_problem):
+    """The corrected motion is the exact pose of the corrected drivers, and its ``q̇``, ``q̈``
+    the exact tree's derivatives along ``θ̇ + Ḃ c``, ``θ̈ + B̈ c`` (`ExactTree`, no ``Φ``); the
+    total mass is the table's whatever the fitted masses."""
+    tree, trial, inertia = pendulum_trial
+    rng = np.random.default_rng(7)
+    c = jnp.asarray(0.05 * rng.standard_normal(pass_problem.reference.driver_spline[0].shape))
+    params = replace(pass_problem.initial, driver_spline=(c,), mass=pass_problem.initial.mass * jnp.array([1.2, 0.9, 1.1]))
+    plain = pass_problem.evaluate(pass_problem.initial)[0]
+    out = pass_problem.evaluate(params)[0]
+    theta0 = jax.vmap(partial(driver_values, tree.model))(plain["q"])
+    spline = fit_spline(trial.t, theta0)
+    B, Bd, Bdd = trial.basis
+    theta, rate, accel = spline(trial.t) + B @ c, spline(trial.t, 1) + Bd @ c, spline(trial.t, 2) + Bdd @ c
+
+    def pose(th):
+        return tree.pose(th).reshape(-1)
+
+    for k in range(len(trial.t)):
+        q, qd = jax.jvp(pose, (theta[k],), (rate[k],))
+        curvature = jax.jvp(lambda th: jax.jvp(pose, (th,), (rate[k],))[1], (theta[k],), (rate[k],))[1]
+        qdd = jax.jvp(pose, (theta[k],), (accel[k],))[1] + curvature  # J θ̈ + ∂²X[θ̇, θ̇]
+        np.testing.assert_allclose(out["q"][k], q, atol=1e-10)
+        np.testing.assert_allclose(out["qd"][k], qd, atol=1e-9)
+        np.testing.assert_allclose(out["qdd"][k], qdd, atol=1e-7)
+    _, fitted = pass_problem.apply(params)
+    np.testing.assert_allclose(float(jnp.sum(fitted.mass)), float(jnp.sum(inertia.mass)), rtol=1e-14)
+    assert not np.allclose(fitted.mass, inertia.mass)
+
+
+def test_residual_terms_weigh_only_the_measured_frames(pendulum_trial, pass_problem):
+    """A load changed at a frame of weight zero leaves the objective as it was; at a weighted
+    frame it does not."""
+    tree, trial, inertia = pendulum_trial
+    base = float(pass_problem.value(pass_problem.initial))
+
+    def pushed(frame):
+        tr = pass_problem.trials[0]
+        loads = replace(tr.loads, force=jnp.asarray(tr.loads.force).at[frame].add(30.0))
+        return replace(pass_problem, trials=(replace(tr, loads=loads),))
+
+    assert float(pushed(0).value(pass_problem.initial)) == pytest.approx(base, rel=1e-14)
+    assert abs(float(pushed(5).value(pass_problem.initial)) - base) > 1e-3 * base
 
 
 def test_implicit_gradient_matches_unrolled_newton(pendulum_trial, kinematic_problem):

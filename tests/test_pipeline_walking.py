@@ -48,11 +48,11 @@ def walking(tmp_path_factory):
 
 
 def test_fit_reduces_the_residual_moments(walking, tmp_path):
-    """`gaitjax fit` (issue 7): segment masses and centres of mass fitted to the base residuals
+    """`gaitjax fit --fit segments`: segment masses and centres of mass fitted to the base residuals
     of the same trial (the analysis is compiled already); the objective falls, the bounds
     hold, and the peak residuals before and after are reported."""
     out = tmp_path / "fit"
-    assert main(["fit", "--example", "walking", "--fit-steps", "40", "--out", str(out)]) == 0
+    assert main(["fit", "--example", "walking", "--fit", "segments", "--fit-steps", "40", "--out", str(out)]) == 0
     fit = json.loads((out / "fit.json").read_text())
     assert fit["objective"]["after"] < 0.9 * fit["objective"]["before"]
     for seg, m in fit["segment_mass_kg"].items():
@@ -61,6 +61,29 @@ def test_fit_reduces_the_residual_moments(walking, tmp_path):
     assert before == walking[1]["base_residuals"]["mass_orthogonal"]  # the unfitted run's residuals
     assert np.sum(np.square(after["moment_rms_nm"])) < np.sum(np.square(before["moment_rms_nm"]))
     assert (out / "fit.png").is_file()
+
+
+def test_dynamics_pass_lowers_the_measured_residuals_and_keeps_the_unfitted_tables(walking, tmp_path):
+    """`gaitjax analyze --fit`: driver corrections, masses (total held) and centres of mass fitted
+    on the frames where every stance foot is on a plate; every force axis's peak and RMS fall
+    there, the markers are followed as well as before (+5 mm at most), no joint angle moves by
+    more than 1° RMS, the unfitted tables are written unchanged and the fitted ones beside them."""
+    out = tmp_path / "pass"
+    assert main(["analyze", "--example", "walking", "--fit", "--fit-steps", "60", "--out", str(out)]) == 0
+    fit = json.loads((out / "fit.json").read_text())
+    before, after = fit["base_residuals"]["before"], fit["base_residuals"]["after"]
+    for key in ("force_peak_n", "force_rms_n", "moment_rms_nm"):
+        assert np.all(np.array(after[key]) < np.array(before[key])), key
+    assert fit["marker_rmse_mm"]["after"] <= fit["marker_rmse_mm"]["before"] + 5.0
+    change = fit["driver_rms_change"]["per_driver"]
+    assert max(v for k, v in change.items() if not k.startswith("pelvis_t")) <= 1.0
+    assert abs(fit["total_mass_kg"]["fitted"] - 72.6) < 1e-6
+    for name in ("moments.csv", "kinematics.csv"):
+        assert (out / name).read_bytes() == (walking[0] / name).read_bytes(), name
+    names, fitted = _header(out / "moments_fitted.csv")
+    _, unfitted = _header(out / "moments_consistent.csv")
+    assert names[0] == "time" and fitted.shape == unfitted.shape and not np.allclose(fitted, unfitted)
+    assert (out / "kinematics_fitted.csv").is_file() and (out / "fit.png").is_file()
 
 
 def _header(path):

@@ -60,3 +60,20 @@ def test_sine_within_interpolation_error():
 def test_refuses_too_few_samples():
     with pytest.raises(ValueError, match="at least 4 samples"):
         fit_spline(np.arange(3.0), np.zeros(3))
+
+
+def test_bspline_basis_reproduces_cubics_with_their_derivatives():
+    """Uniform cubic B-splines span the cubics: the least-squares coefficients of a cubic give
+    back its value, rate and acceleration exactly at other times; the basis sums to one."""
+    from gaitjax.signal.spline import bspline_basis
+
+    t = np.linspace(0.2, 1.4, 73)
+    B = bspline_basis(t, 0.07)
+    np.testing.assert_allclose(B[0].sum(axis=1), 1.0, atol=1e-14)
+    y = (2 * t**3 - t**2 + 0.5 * t - 1, 6 * t**2 - 2 * t + 0.5, 12 * t - 2)
+    c = np.linalg.lstsq(B[0], y[0], rcond=None)[0]
+    for b, truth in zip(B, y, strict=True):
+        np.testing.assert_allclose(b @ c, truth, atol=1e-9 * np.abs(truth).max())
+    assert B.shape == (3, 73, int(np.ceil(1.2 / 0.07 - 1e-9)) + 3)
+    with pytest.raises(ValueError, match="strictly increasing"):
+        bspline_basis(t[::-1], 0.07)

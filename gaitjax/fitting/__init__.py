@@ -7,17 +7,29 @@ problem = fitting.fit_problem(model, trials, inertia=inertia, free=("lengths", "
 report = fitting.fit(problem, steps=200)            # any optax optimizer: optimizer=...
 model, inertia = problem.apply(report.params)
 fitted, how = fitting.fit_subject(result)           # a lab trial's segment masses and COMs
+fitted, how = fitting.fit_subject(result, free=("mass", "com", "driver_spline"))  # the dynamics pass
 ```
 """
 
 from .fit import FitReport, default_optimizer, fit
-from .objective import TERMS, FitProblem, Trial, Weights, fit_problem, make_trial
+from .objective import KNOT_SPACING, TERMS, FitProblem, Trial, Weights, fit_problem, make_trial
 from .parameters import KINDS, Bounds, Parameters
 from .projection import frame_kinematics, project, project_unrolled
-from .subject import SUBJECT_BOUNDS, SUBJECT_PRIOR, SubjectFit, fit_subject, subject_problem
+from .subject import (
+    PASS_BOUNDS,
+    PASS_WEIGHTS,
+    SUBJECT_BOUNDS,
+    SUBJECT_PRIOR,
+    SubjectFit,
+    fit_subject,
+    subject_problem,
+)
 
 __all__ = [
     "KINDS",
+    "KNOT_SPACING",
+    "PASS_BOUNDS",
+    "PASS_WEIGHTS",
     "SUBJECT_BOUNDS",
     "SUBJECT_PRIOR",
     "TERMS",

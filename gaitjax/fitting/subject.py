@@ -1,26 +1,45 @@
-"""A lab trial's segment masses and centres of mass fitted to its base residuals
-(`fit_subject`), as OpenSim's residual reduction does by hand."""
+"""A lab trial made dynamically consistent (`fit_subject`): segment masses and centres of mass
+and, in the dynamics pass, smooth corrections of every driver's history, fitted to the base
+residuals of the frames whose loads are measured, as OpenSim's residual reduction does.
+
+The dynamics pass (``free=("mass", "com", "driver_spline")``) minimizes
+
+    J = mean |r(q*) − r_meas|² / σ_p² + w_F mean_on-plate |F|² / σ_F² + w_M mean_on-plate |M|² / σ_M²
+        + w_prior Σ ((p − p_ref) / s)²
+
+over cubic B-spline coefficients ``c`` of driver corrections ``δθ(t) = B(t) c`` (knots every
+`KNOT_SPACING` s), segment masses (their total held: `hold_mass`) and centres of mass, with
+``q*`` the exact projection of ``θ + δθ`` and ``q̇, q̈`` from ``θ̇ + Ḃ c``, ``θ̈ + B̈ c``. The
+marker term keeps the corrected motion on the measured points; the prior keeps the corrections
+and the segments near the measurement and the table."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+from types import SimpleNamespace
 
 import numpy as np
 
 from ..dynamics import inverse_dynamics, mass_orthogonal_kinematics
+from ..kinematics import Kinematics
+from ..kinematics.measure import frame_ranges
 from ..models.whole_body import SEGMENTS as WB_SEGMENTS
-from ..pipeline.checks import dynamic_checks
+from ..pipeline.checks import dynamic_checks, measured_frames
 from ..pipeline.ground import ground_loads
 from ..pipeline.result import Result, flag_warnings, residual_summary
 from .fit import fit
-from .objective import Weights, fit_problem, make_trial
+from .objective import KNOT_SPACING, Weights, fit_problem, make_trial
 
-__all__ = ["SUBJECT_BOUNDS", "SUBJECT_PRIOR", "SubjectFit", "fit_subject", "subject_problem"]
+__all__ = ["PASS_BOUNDS", "PASS_WEIGHTS", "SUBJECT_BOUNDS", "SUBJECT_PRIOR", "SubjectFit", "fit_subject", "subject_problem"]
 
 #: `fit_subject`'s box around the table: masses ×0.75–1.25, centres of mass ±3 cm; and the
 #: prior's weight (a 10 % mass or 1 cm change costs 0.1, against residual terms of order 1–100).
 SUBJECT_BOUNDS = dict(mass=(0.75, 1.25), com=0.03)
 SUBJECT_PRIOR = 0.1
+#: The dynamics pass's weights (`Weights`: σ_p 1 cm, σ_F 5 % of body weight, σ_M σ_F × 0.1 m)
+#: and box: masses ×0.75–1.25, centres of mass ±3 cm, driver corrections ±0.1 rad (±10 cm).
+PASS_WEIGHTS = Weights(tracking=1.0, force=10.0, moment=1.0, prior=0.01)
+PASS_BOUNDS = dict(mass=(0.75, 1.25), com=0.03, driver_spline=0.1)
 _SEGMENT_GROUPS = {seg: bodies for seg, (_, bodies, _, _) in WB_SEGMENTS.items()}
 
 
@@ -28,12 +47,18 @@ _SEGMENT_GROUPS = {seg: bodies for seg, (_, bodies, _, _) in WB_SEGMENTS.items()
 class SubjectFit:
     """What `fit_subject` did. **Fields:** `report` the `FitReport`; `free` kinds fitted;
     `masses` segment → (table kg, fitted kg); `residuals` ``before``/``after`` →
-    `gaitjax.pipeline.result.residual_summary` of the mass-orthogonal variant's base residuals."""
+    `gaitjax.pipeline.result.residual_summary` of the base residuals (the dynamics pass: of the
+    ``consistent`` variant and of the ``fitted`` one, on the frames whose loads are measured;
+    masses and centres of mass alone: the ``mass_orthogonal`` variant over the trial); `changes`
+    plain numbers of what moved (marker RMSE, per-driver RMS change, centres of mass) and
+    `frames` `(T,)` the frames the residual terms weighed; both empty without driver corrections."""
 
     report: object
     free: tuple[str, ...]
     masses: dict[str, tuple[float, float]]
     residuals: dict[str, dict]
+    changes: dict = field(default_factory=dict)
+    frames: np.ndarray | None = None
 
     def summary(self) -> dict:
         r = self.report
@@ -52,49 +77,81 @@ class SubjectFit:
             "shares_after": r.shares(r.terms),
             "segment_mass_kg": {k: {"table": a, "fitted": b} for k, (a, b) in self.masses.items()},
             "base_residuals": self.residuals,
-        }
+        } | self.changes
 
 
-def subject_problem(result: Result, free=("mass", "com")):
+def subject_problem(result: Result, free=("mass", "com"), knot_spacing: float = KNOT_SPACING):
     """The `FitProblem` of `fit_subject` for a whole-body `Result`, its `Bounds` and the trial's
     `Loads`."""
     if result.subject.get("model") != "whole-body":
         raise ValueError("fit_subject fits the whole-body model's segments; this result is not whole-body")
     topology = result.model.topology
     loads = ground_loads(topology, result.ground)
-    trial = make_trial(topology, dict(result.points) | dict(result.landmarks.vectors), result.t, loads)
+    motion = "driver_spline" in free
+    frames = measured_frames(result) if motion and tuple(result.sides) == ("r", "l") else None
+    if frames is not None and not frames.any():
+        frames = None
+    trial = make_trial(
+        topology,
+        dict(result.points) | dict(result.landmarks.vectors),
+        result.t,
+        loads,
+        residual_frames=frames,
+        knot_spacing=knot_spacing,
+    )
     problem = fit_problem(
         result.model,
         [trial],
         inertia=result.inertia,
         free=free,
         groups=_SEGMENT_GROUPS,
-        weights=Weights(tracking=0.0, prior=SUBJECT_PRIOR),
-        derivatives="mass_orthogonal",
+        weights=PASS_WEIGHTS if motion else Weights(tracking=0.0, prior=SUBJECT_PRIOR),
+        derivatives="consistent" if motion else "mass_orthogonal",
+        hold_mass=motion,
     )
-    return problem, problem.bounds(**{k: v for k, v in SUBJECT_BOUNDS.items() if k in free}), loads
+    box = PASS_BOUNDS if motion else SUBJECT_BOUNDS
+    return problem, problem.bounds(**{k: v for k, v in box.items() if k in free}), loads
 
 
 def fit_subject(
-    result: Result, *, free=("mass", "com"), steps: int = 150, optimizer=None, progress=None
+    result: Result,
+    *,
+    free=("mass", "com"),
+    steps: int = 150,
+    optimizer=None,
+    knot_spacing: float = KNOT_SPACING,
+    progress=None,
 ) -> tuple[Result, SubjectFit]:
-    """Segment masses and centres of mass fitted by gradient descent to the base residuals of
-    a whole-body `Result` (`gaitjax.pipeline.analyze_trial`).
+    """A whole-body `Result` (`gaitjax.pipeline.analyze_trial`) made dynamically consistent by
+    gradient descent through the whole pipeline (`fit_problem`: projection, velocities,
+    accelerations, multipliers, with implicit derivatives).
 
-    The objective (`fit_problem`) runs the whole pipeline — projection, velocities,
-    accelerations, multipliers — on the trial's points with implicit derivatives; the bodies
-    of one segment (`gaitjax.models.whole_body.SEGMENTS`) share a mass; `SUBJECT_BOUNDS` and
-    a prior toward the table (`SUBJECT_PRIOR`) keep the segments plausible, since marker and
-    model errors, not masses alone, make most of a real trial's residuals. `optimizer`: any
-    optax transformation (default Adam, cosine-decayed). **Returns:** the `Result` with the
-    fitted inertia (the mass-orthogonal projection and the inverse dynamics of every variant
-    re-run) and a `SubjectFit`. The objective's kinematics are the ``mass_orthogonal``
-    variant's (``derivatives="mass_orthogonal"``)."""
+    With ``free=("mass", "com", "driver_spline")`` (the dynamics pass of the module docstring;
+    ``gaitjax analyze --fit``)
+    the objective weighs the base residuals of the frames where every stance foot is on a plate
+    (`gaitjax.pipeline.checks.measured_frames`) against the markers and the priors; the total
+    mass is held. The returned `Result` keeps every unfitted variant as it was and adds the
+    ``fitted`` variant: the corrected kinematics, with its inverse dynamics under the fitted
+    masses and centres of mass (`Result.dynamics["fitted"]`; `SubjectFit.changes` has the
+    fitted inertia's numbers). Without ``driver_spline`` (the default ``free=("mass", "com")``) the segments
+    alone are fitted to the ``mass_orthogonal`` variant's residuals over the whole trial, and
+    the returned `Result` has the fitted inertia in every variant.
+
+    `optimizer`: any optax transformation (default Adam, cosine-decayed).
+    **Returns:** ``(Result, SubjectFit)``."""
     if progress is not None:
         progress("fit (compiling the objective's gradient)")
-    problem, bounds, loads = subject_problem(result, free)
+    problem, bounds, loads = subject_problem(result, free, knot_spacing)
     report = fit(problem, optimizer=optimizer, steps=steps, bounds=bounds)
     _, inertia = problem.apply(report.params)
+    names = [b.name for b in result.model.topology.bodies]
+
+    def segment_mass(i, bodies) -> float:
+        return float(sum(np.asarray(i.mass)[names.index(b)] for b in bodies))
+
+    masses = {seg: (segment_mass(result.inertia, b), segment_mass(inertia, b)) for seg, b in _SEGMENT_GROUPS.items()}
+    if "driver_spline" in free:
+        return _pass_result(result, problem, report, inertia, loads, masses)
     projected = mass_orthogonal_kinematics(
         result.model, inertia, result.kinematics, result.variants["nonconsistent"], throw=False
     )
@@ -103,15 +160,52 @@ def fit_subject(
     fitted = replace(result, inertia=inertia, variants=variants, dynamics=dynamics)
     before = flag_warnings(result)
     fitted = replace(fitted, warnings=tuple(w for w in result.warnings if w not in before) + flag_warnings(fitted))
-    names = [b.name for b in result.model.topology.bodies]
-
-    def segment_mass(i, bodies) -> float:
-        return float(sum(np.asarray(i.mass)[names.index(b)] for b in bodies))
-
-    masses = {seg: (segment_mass(result.inertia, b), segment_mass(inertia, b)) for seg, b in _SEGMENT_GROUPS.items()}
     residuals = {
         "before": residual_summary(result.dynamics["mass_orthogonal"]),
         "after": residual_summary(dynamics["mass_orthogonal"]),
     }
     fitted = replace(fitted, checks=result.checks | dynamic_checks(fitted, result.subject["mass_kg"]))
     return fitted, SubjectFit(report, tuple(free), masses, residuals)
+
+
+def _on(res, frames) -> dict:
+    """`residual_summary` of the frames `frames`."""
+    return residual_summary(SimpleNamespace(base_force=res.base_force[frames], base_moment=res.base_moment[frames]))
+
+
+def _pass_result(result: Result, problem, report, inertia, loads, masses):
+    """The dynamics pass's `Result` (the ``fitted`` variant beside the others) and `SubjectFit`."""
+    topo = result.model.topology
+    before, after = (problem.evaluate(p)[0] for p in (report.start, report.params))
+    kin = Kinematics(topo, result.t, *(np.asarray(after[k]) for k in ("q", "qd", "qdd")))
+    unfitted = Kinematics(topo, result.t, *(np.asarray(before[k]) for k in ("q", "qd", "qdd")))
+    dyn = {
+        "consistent": inverse_dynamics(result.model, result.inertia, unfitted, loads, throw=False),
+        "fitted": inverse_dynamics(result.model, inertia, kin, loads, throw=False),
+    }
+    frames = np.asarray(problem.trials[0].residual_frames) > 0
+    residuals = {"frames": frame_ranges(np.flatnonzero(frames))}
+    residuals |= {"before": _on(dyn["consistent"], frames), "after": _on(dyn["fitted"], frames)}
+    residuals |= {"whole_trial": {"before": residual_summary(dyn["consistent"]), "after": residual_summary(dyn["fitted"])}}
+    trial = problem.trials[0]
+    correction = np.asarray(trial.basis[0] @ report.params.driver_spline[0])
+    rms = np.sqrt(np.mean(correction**2, axis=0))
+    change = {
+        d.name: float(1e3 * v) if d.kind == "position" else float(np.degrees(v))
+        for d, v in zip(topo.drivers, rms, strict=True)
+    }
+
+    def marker_rmse(out) -> float:
+        return float(1e3 * np.sqrt(np.mean(np.sum(np.asarray(out["point_error"]) ** 2, axis=-1))))
+
+    com = 1e3 * (np.asarray(inertia.com) - np.asarray(result.inertia.com))
+    changes = {
+        "marker_rmse_mm": {"before": marker_rmse(before), "after": marker_rmse(after)},
+        "driver_rms_change": {"unit": "deg; mm for base positions", "per_driver": change},
+        "total_mass_kg": {"table": float(np.sum(result.inertia.mass)), "fitted": float(np.sum(inertia.mass))},
+        "com_change_mm": {b.name: com[i] for i, b in enumerate(topo.bodies) if np.any(com[i] != 0)},
+    }
+    fitted = replace(
+        result, variants=result.variants | {"fitted": kin}, dynamics=result.dynamics | {"fitted": dyn["fitted"]}
+    )
+    return fitted, SubjectFit(report, tuple(problem.free), masses, residuals, changes, frames)

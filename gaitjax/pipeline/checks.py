@@ -7,7 +7,7 @@ import numpy as np
 from ..cycles import gait_events
 from ..kinematics.measure import frame_ranges
 
-__all__ = ["dynamic_checks", "lab_checks"]
+__all__ = ["dynamic_checks", "lab_checks", "measured_frames"]
 
 
 def lab_checks(result, reactions, mass: float, static_lengths) -> dict:
@@ -46,7 +46,7 @@ def dynamic_checks(result, mass: float) -> dict:
     }
     fy = np.asarray(result.dynamics["mass_orthogonal"].base_force)[:, 1]
     checks["vertical_residual_force"] = _peak_rms(fy, mass)
-    measured = _measured_frames(result) if tuple(result.sides) == ("r", "l") else None
+    measured = measured_frames(result) if tuple(result.sides) == ("r", "l") else None
     if measured is not None and measured.any():  # both feet, and frames where every stance foot is on a plate
         checks["vertical_residual_force_on_plates"] = _peak_rms(fy[measured], mass) | {
             "frames": frame_ranges(np.flatnonzero(measured))
@@ -62,7 +62,7 @@ def _peak_rms(fy, mass: float) -> dict:
     }
 
 
-def _measured_frames(result) -> np.ndarray:
+def measured_frames(result) -> np.ndarray:
     """`(T,)` bool: the frames in which each foot is in swing or stands on a plate (gait events,
     `gaitjax.cycles.gait_events`), so that the ground reaction on the body is measured whole.
     Elsewhere a foot stands beside the plates and the residual holds its unmeasured load."""
