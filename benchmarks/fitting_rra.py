@@ -124,7 +124,7 @@ def run_gaitjax(steps: int, repeat: int) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--anchors", type=Path, required=True, help="folder of OpenSim's Gait2354 RRA files")
-    parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--repeat", type=int, default=2)
     parser.add_argument("--skip-rra", action="store_true")
     args = parser.parse_args(argv)

@@ -419,7 +419,9 @@ def _analyze_arguments(parser: argparse.ArgumentParser) -> None:
         "(total held) and centres of mass fitted to the base residuals where the loads are measured and to the "
         "markers ('motion', the default); 'segments': masses and centres of mass alone",
     )
-    parser.add_argument("--fit-steps", type=int, default=150, help="optimizer steps of --fit")
+    parser.add_argument(
+        "--fit-steps", type=int, help="optimizer steps of --fit (default 300 for the dynamics pass, 150 for segments)"
+    )
     parser.add_argument(
         "--program-cache",
         metavar="DIR|off",

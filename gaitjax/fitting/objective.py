@@ -88,7 +88,7 @@ jax.tree_util.register_dataclass(
 )
 
 #: Default knot spacing (s) of the `driver_spline` corrections.
-KNOT_SPACING = 0.08
+KNOT_SPACING = 0.06
 
 
 def make_trial(

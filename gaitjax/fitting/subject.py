@@ -38,7 +38,7 @@ SUBJECT_BOUNDS = dict(mass=(0.75, 1.25), com=0.03)
 SUBJECT_PRIOR = 0.1
 #: The dynamics pass's weights (`Weights`: σ_p 1 cm, σ_F 5 % of body weight, σ_M σ_F × 0.1 m)
 #: and box: masses ×0.75–1.25, centres of mass ±3 cm, driver corrections ±0.1 rad (±10 cm).
-PASS_WEIGHTS = Weights(tracking=1.0, force=10.0, moment=1.0, prior=0.01)
+PASS_WEIGHTS = Weights(tracking=1.0, force=30.0, moment=3.0, prior=1e-3)
 PASS_BOUNDS = dict(mass=(0.75, 1.25), com=0.03, driver_spline=0.1)
 _SEGMENT_GROUPS = {seg: bodies for seg, (_, bodies, _, _) in WB_SEGMENTS.items()}
 
@@ -117,7 +117,7 @@ def fit_subject(
     result: Result,
     *,
     free=("mass", "com"),
-    steps: int = 150,
+    steps: int | None = None,
     optimizer=None,
     knot_spacing: float = KNOT_SPACING,
     progress=None,
@@ -137,11 +137,13 @@ def fit_subject(
     alone are fitted to the ``mass_orthogonal`` variant's residuals over the whole trial, and
     the returned `Result` has the fitted inertia in every variant.
 
+    `steps`: optimizer steps (default 300 for the dynamics pass, 150 for the segments alone);
     `optimizer`: any optax transformation (default Adam, cosine-decayed).
     **Returns:** ``(Result, SubjectFit)``."""
     if progress is not None:
         progress("fit (compiling the objective's gradient)")
     problem, bounds, loads = subject_problem(result, free, knot_spacing)
+    steps = steps or (300 if "driver_spline" in free else 150)
     report = fit(problem, optimizer=optimizer, steps=steps, bounds=bounds)
     _, inertia = problem.apply(report.params)
     names = [b.name for b in result.model.topology.bodies]
