@@ -25,7 +25,7 @@ paths = write_outputs(result, "out/")
   or ``kinematic``; `gaitjax.cycles`); `cycles.csv`: hip, knee and ankle moments (N·m, N·m/kg)
   and angles (deg) over each stride, long format (`subject, trial, side, stride, percent,
   variable, value`); `cycles.png`: their mean ± SD per side, toe off marked.
-- with a fit (`gaitjax analyze --fit`): `fit.json`, `fit.png`; after the dynamics pass also
+- with a fit (`gaitjax analyze --fit`): `fit.json` (also under ``fit`` in `summary.json`), `fit.png`; after the dynamics pass also
   `moments_fitted.csv` (the corrected kinematics with the fitted segments) and
   `kinematics_fitted.csv`, beside the unfitted tables, and the fitted variant's residual
   columns in `residuals.csv`.
@@ -190,7 +190,8 @@ def _write_outputs(result: Result, out, truth, fit, subject: str, trial: str | N
         path("kinematics.sto"), kinematics, name="gaitjax consistent kinematics", in_degrees=result.angles is not None
     )
     cycles = gait_cycles(result)
-    write_json_summary(path("summary.json"), result.summary() | {"gait_cycle": cycles.summary()})
+    fitted = {} if fit is None else {"fit": fit.summary()}  # also in fit.json
+    write_json_summary(path("summary.json"), result.summary() | {"gait_cycle": cycles.summary()} | fitted)
     _write_events(path("events.csv"), cycles)
     trial = trial or Path(str(result.subject.get("markers") or "trial")).stem
     _write_rows(
