@@ -111,7 +111,8 @@ def run_gaitjax(steps: int, repeat: int) -> dict:
     out |= {
         "marker_rmse_mm": c["marker_rmse_mm"],
         "max_angle_rms_change_deg": max(
-            v for d, v in zip(result.model.topology.drivers, c["driver_rms_change"]["per_driver"].values(), strict=True)
+            v
+            for d, v in zip(result.model.topology.drivers, c["driver_rms_change"]["per_driver"].values(), strict=True)
             if d.kind != "position"
         ),
         "total_mass_kg": c["total_mass_kg"],

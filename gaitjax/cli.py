@@ -291,7 +291,9 @@ def _analyze(args: argparse.Namespace) -> int:
             print(f"peak base residual {what} (x, y, z) before / after fitting{where}: {b} / {a} {unit}")
         if fit.changes:
             m, change = fit.changes["marker_rmse_mm"], fit.changes["driver_rms_change"]["per_driver"]
-            angles = [v for d, v in zip(result.model.topology.drivers, change.values()) if d.kind != "position"]
+            angles = [
+                v for d, v in zip(result.model.topology.drivers, change.values(), strict=True) if d.kind != "position"
+            ]
             print(
                 f"marker RMSE {m['before']:.1f} → {m['after']:.1f} mm; largest RMS joint-angle change "
                 f"{max(angles):.2f}°"

@@ -25,10 +25,10 @@ paths = write_outputs(result, "out/")
   or ``kinematic``; `gaitjax.cycles`); `cycles.csv`: hip, knee and ankle moments (N·m, N·m/kg)
   and angles (deg) over each stride, long format (`subject, trial, side, stride, percent,
   variable, value`); `cycles.png`: their mean ± SD per side, toe off marked.
-- with a fit (`gaitjax analyze --fit`): `fit.json` (also under ``fit`` in `summary.json`), `fit.png`; after the dynamics pass also
-  `moments_fitted.csv` (the corrected kinematics with the fitted segments) and
-  `kinematics_fitted.csv`, beside the unfitted tables, and the fitted variant's residual
-  columns in `residuals.csv`.
+- with a fit (`gaitjax analyze --fit`): `fit.json` (also under ``fit`` in `summary.json`),
+  `fit.png`; after the dynamics pass also `moments_fitted.csv` (the corrected kinematics with
+  the fitted segments) and `kinematics_fitted.csv`, beside the unfitted tables, and the fitted
+  variant's residual columns in `residuals.csv`.
 - `moments.png` (per side: hip, knee, ankle and support moments of the four variants, the
   paper's Figs 10–13), `residuals.png` (base residuals), `constraints.png` (max|Φ|).
 

@@ -150,7 +150,8 @@ def test_smooth_corrections_are_exact_tree_kinematics(pendulum_trial, pass_probl
     tree, trial, inertia = pendulum_trial
     rng = np.random.default_rng(7)
     c = jnp.asarray(0.05 * rng.standard_normal(pass_problem.reference.driver_spline[0].shape))
-    params = replace(pass_problem.initial, driver_spline=(c,), mass=pass_problem.initial.mass * jnp.array([1.2, 0.9, 1.1]))
+    mass = pass_problem.initial.mass * jnp.array([1.2, 0.9, 1.1])
+    params = replace(pass_problem.initial, driver_spline=(c,), mass=mass)
     plain = pass_problem.evaluate(pass_problem.initial)[0]
     out = pass_problem.evaluate(params)[0]
     theta0 = jax.vmap(partial(driver_values, tree.model))(plain["q"])
@@ -163,7 +164,8 @@ def test_smooth_corrections_are_exact_tree_kinematics(pendulum_trial, pass_probl
 
     for k in range(len(trial.t)):
         q, qd = jax.jvp(pose, (theta[k],), (rate[k],))
-        curvature = jax.jvp(lambda th: jax.jvp(pose, (th,), (rate[k],))[1], (theta[k],), (rate[k],))[1]
+        along = partial(lambda r, th: jax.jvp(pose, (th,), (r,))[1], rate[k])
+        curvature = jax.jvp(along, (theta[k],), (rate[k],))[1]
         qdd = jax.jvp(pose, (theta[k],), (accel[k],))[1] + curvature  # J θ̈ + ∂²X[θ̇, θ̇]
         np.testing.assert_allclose(out["q"][k], q, atol=1e-10)
         np.testing.assert_allclose(out["qd"][k], qd, atol=1e-9)

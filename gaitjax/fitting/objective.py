@@ -468,7 +468,9 @@ def _trial(problem: FitProblem, model: Model, inertia, offsets, drivers, smooth,
     spline = fit_spline(trial.t, theta)
     theta, theta_d, theta_dd = spline(trial.t), spline(trial.t, 1), spline(trial.t, 2)
     if smooth is not None:  # δθ, δθ̇, δθ̈ = B c, Ḃ c, B̈ c: one curve
-        theta, theta_d, theta_dd = (theta + b @ smooth for theta, b in zip((theta, theta_d, theta_dd), trial.basis))
+        theta, theta_d, theta_dd = (
+            x + b @ smooth for x, b in zip((theta, theta_d, theta_dd), trial.basis, strict=True)
+        )
     frame = partial(
         frame_kinematics,
         model,
@@ -512,7 +514,10 @@ def objective(problem: FitProblem, params: Parameters):
         return sum(jnp.sum(r[key] ** 2) for r in results) / frames
 
     def measured_mean(key):  # over the frames whose loads are measured (`Trial.residual_frames`)
-        return sum(jnp.sum(tr.residual_frames @ r[key] ** 2) for r, tr in zip(results, problem.trials)) / measured
+        return (
+            sum(jnp.sum(tr.residual_frames @ r[key] ** 2) for r, tr in zip(results, problem.trials, strict=True))
+            / measured
+        )
 
     terms = dict(tracking=w.tracking * mean("point_error") / (n_points * w.point_scale**2))
     zero = jnp.zeros(())

@@ -12,7 +12,7 @@ from the problem's model or inertia table). Physical units throughout:
 | `com` | `(B, 3)` | centre of mass of each body, body frame (m) |
 | `gyration` | `(G,)` | radius-of-gyration factor of each group (1: the table) |
 | `drivers` | `(T, n_dof)` per trial | corrections ``δθ`` of the measured driver histories (rad; m) |
-| `driver_spline` | `(K, n_dof)` per trial | cubic B-spline coefficients ``c`` of smooth corrections ``δθ(t) = B(t) c`` (rad; m) |
+| `driver_spline` | `(K, n_dof)` per trial | B-spline coefficients ``c`` of corrections ``δθ(t) = B(t) c`` (rad; m) |
 
 `drivers` are nuisance parameters: fitted with the subject's constants, they let every frame's
 pose follow all its points (inverse kinematics) instead of the driver angles measured from a

@@ -30,7 +30,15 @@ from ..pipeline.result import Result, flag_warnings, residual_summary
 from .fit import fit
 from .objective import KNOT_SPACING, Weights, fit_problem, make_trial
 
-__all__ = ["PASS_BOUNDS", "PASS_WEIGHTS", "SUBJECT_BOUNDS", "SUBJECT_PRIOR", "SubjectFit", "fit_subject", "subject_problem"]
+__all__ = [
+    "PASS_BOUNDS",
+    "PASS_WEIGHTS",
+    "SUBJECT_BOUNDS",
+    "SUBJECT_PRIOR",
+    "SubjectFit",
+    "fit_subject",
+    "subject_problem",
+]
 
 #: `fit_subject`'s box around the table: masses ×0.75–1.25, centres of mass ±3 cm; and the
 #: prior's weight (a 10 % mass or 1 cm change costs 0.1, against residual terms of order 1–100).
@@ -188,7 +196,8 @@ def _pass_result(result: Result, problem, report, inertia, loads, masses):
     frames = np.asarray(problem.trials[0].residual_frames) > 0
     residuals = {"frames": frame_ranges(np.flatnonzero(frames))}
     residuals |= {"before": _on(dyn["consistent"], frames), "after": _on(dyn["fitted"], frames)}
-    residuals |= {"whole_trial": {"before": residual_summary(dyn["consistent"]), "after": residual_summary(dyn["fitted"])}}
+    whole = {"before": residual_summary(dyn["consistent"]), "after": residual_summary(dyn["fitted"])}
+    residuals |= {"whole_trial": whole}
     trial = problem.trials[0]
     correction = np.asarray(trial.basis[0] @ report.params.driver_spline[0])
     rms = np.sqrt(np.mean(correction**2, axis=0))
