@@ -272,7 +272,10 @@ def _analyze(args: argparse.Namespace) -> int:
             from gaitjax.fitting import fit_subject
 
             before = result.summary()["base_residuals"]["mass_orthogonal"]
-            result, fit = fit_subject(result, steps=args.fit_steps, progress=_progress(start))
+            free = ("mass", "com") if args.fit == "segments" else ("mass", "com", "driver_spline")
+            result, fit = fit_subject(result, free=free, steps=args.fit_steps, progress=_progress(start))
+            if args.fit != "segments":
+                before = fit.residuals["before"]
         paths = write_outputs(result, args.out, fit=fit, progress=_progress(start))
     except (ValueError, KeyError, RuntimeError, OSError) as e:  # every gaitjax input error is one of these
         print(f"gaitjax {args.command}: {_one_line(e)}", file=sys.stderr)
@@ -303,9 +306,19 @@ def _analyze(args: argparse.Namespace) -> int:
     if fit is not None:
         after = fit.residuals["after"]
         print(fit.report.summary())
+        where = f" on the measured frames {fit.residuals['frames']}" if fit.frames is not None else ""
         for what, key, unit in (("force", "force_peak_n", "N"), ("moment", "moment_peak_nm", "N·m")):
             b, a = (", ".join(f"{x:.0f}" for x in d[key]) for d in (before, after))
-            print(f"peak base residual {what} (x, y, z) before / after fitting: {b} / {a} {unit}")
+            print(f"peak base residual {what} (x, y, z) before / after fitting{where}: {b} / {a} {unit}")
+        if fit.changes:
+            m, change = fit.changes["marker_rmse_mm"], fit.changes["driver_rms_change"]["per_driver"]
+            angles = [
+                v for d, v in zip(result.model.topology.drivers, change.values(), strict=True) if d.kind != "position"
+            ]
+            print(
+                f"marker RMSE {m['before']:.1f} → {m['after']:.1f} mm; largest RMS joint-angle change "
+                f"{max(angles):.2f}°"
+            )
     _print_warnings(result)
     if result.status == "flagged":
         flags = [n for n, p in c["plausibility"].items() if p["status"] == "flagged"]
@@ -395,9 +408,8 @@ def _batch(args: argparse.Namespace) -> int:
 
 
 def _fit(args: argparse.Namespace) -> int:
-    """`gaitjax analyze --fit`: the analysis with segment masses and centres of mass fitted to
-    the base residuals."""
-    args.fit = True
+    """`gaitjax fit`: `gaitjax analyze --fit` (the dynamics pass unless ``--fit segments``)."""
+    args.fit = args.fit or "motion"
     return _analyze(args)
 
 
@@ -455,9 +467,17 @@ def _analyze_arguments(parser: argparse.ArgumentParser) -> None:
         "lower-body trials with plates) or Hz",
     )
     parser.add_argument(
-        "--fit", action="store_true", help="fit segment masses and centres of mass to the base residuals (whole body)"
+        "--fit",
+        nargs="?",
+        const="motion",
+        choices=("motion", "segments"),
+        help="the dynamics pass (whole body): smooth corrections of every joint angle's history, segment masses "
+        "(total held) and centres of mass fitted to the base residuals where the loads are measured and to the "
+        "markers ('motion', the default); 'segments': masses and centres of mass alone",
     )
-    parser.add_argument("--fit-steps", type=int, default=150, help="optimizer steps of --fit")
+    parser.add_argument(
+        "--fit-steps", type=int, help="optimizer steps of --fit (default 300 for the dynamics pass, 150 for segments)"
+    )
     parser.add_argument(
         "--program-cache",
         metavar="DIR|off",
