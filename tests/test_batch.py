@@ -205,6 +205,8 @@ def test_each_trial_gets_the_files_of_analyze_and_the_broken_one_is_reported(seq
                 "72.6",
                 "--height",
                 "1.8",
+                "--cutoff",
+                "residual",  # the manifest's default
                 "--out",
                 str(tmp_path),
             ]
@@ -272,7 +274,7 @@ def test_a_lower_body_c3d_alone_runs_with_the_model_analyze_picks(tmp_path):
     lower body, as ``gaitjax analyze`` picks it, and its moments are analyze's."""
     shutil.copy(EXAMPLES / "c3d" / "gait-raw.c3d", tmp_path / "gait-raw.c3d")
     (tmp_path / "m.toml").write_text(
-        '[subjects.P1]\nmass = 70.0\nheight = 1.7\n\n[subjects.P1.trials.walk]\nmarkers = "gait-raw.c3d"\n'
+        '[subjects.P1]\nmass = 63.0\nheight = 1.6\n\n[subjects.P1.trials.walk]\nmarkers = "gait-raw.c3d"\n'
         'forces = "gait-raw.c3d"\n'
     )
     cohort = batch.run(tmp_path / "m.toml", tmp_path / "out", progress=False)
@@ -280,7 +282,7 @@ def test_a_lower_body_c3d_alone_runs_with_the_model_analyze_picks(tmp_path):
     trial = tmp_path / "out" / "P1" / "walk"
     assert json.loads((trial / "summary.json").read_text())["subject"]["model"] == "lower-body"
     gait = str(tmp_path / "gait-raw.c3d")
-    args = ["analyze", "--markers", gait, "--forces", gait, "--mass", "70", "--height", "1.7"]
+    args = ["analyze", "--markers", gait, "--forces", gait, "--mass", "63", "--height", "1.6"]
     assert main([*args, "--out", str(tmp_path / "analyze")]) == 0
     np.testing.assert_array_equal(_moments(trial), _moments(tmp_path / "analyze"))
 

@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from gaitjax.examples import walking_example
 from gaitjax.io import read_c3d
-from gaitjax.io.errors import ForcePlateError
+from gaitjax.io.errors import AxesError, ForcePlateError
 from gaitjax.landmarks import builtin_map, load_marker_map
 from gaitjax.pipeline import analyze_trial
 from gaitjax.pipeline.plausibility import marker_defects, spectrum_frequency
@@ -246,11 +246,23 @@ def test_a_map_pointing_at_the_other_foot_is_flagged(walking):
 
 
 @pytest.mark.slow
-def test_swapped_y_and_z_are_flagged(walking):
-    """The movement trial's y and z columns exchanged (the static trial's not): the bones'
-    lengths differ from the static trial's by far more than 25 mm."""
+def test_swapped_y_and_z_are_refused_naming_the_axis(walking):
+    """The movement trial's y and z columns exchanged (the static trial's not): its hips then lie
+    above its ankles along z, not the y it is read with, and it is refused before any work."""
     ex, _ = walking
-    r = _run(ex, markers=replace(ex.markers, positions=ex.markers.positions[:, :, [0, 2, 1]]))
+    with pytest.raises(AxesError, match=r"pass --up z"):
+        _run(ex, markers=replace(ex.markers, positions=ex.markers.positions[:, :, [0, 2, 1]]))
+
+
+@pytest.mark.slow
+def test_a_trial_at_another_scale_than_its_static_trial_is_flagged(walking):
+    """The movement trial's markers 10 % larger about their centroid than the static trial's (a
+    camera calibration off by 10 %): the thighs are ~40 mm longer than the static trial's, far
+    past 25 mm."""
+    ex, _ = walking
+    x = ex.markers.positions
+    centre = np.nanmean(x, axis=(0, 1))
+    r = _run(ex, markers=replace(ex.markers, positions=centre + 1.1 * (x - centre)))
     assert "segment_length_vs_static_mm" in _flagged(r)
 
 
