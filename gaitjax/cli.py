@@ -522,7 +522,9 @@ def main(argv: list[str] | None = None) -> int:
     _analyze_arguments(analyze)
     analyze.set_defaults(run=_analyze)
     fit = commands.add_parser(
-        "fit", help="analyze --fit: the dynamics pass (joint-angle corrections, segment masses, centres of mass)", epilog=epilog
+        "fit",
+        help="analyze --fit: the dynamics pass (joint-angle corrections, segment masses, centres of mass)",
+        epilog=epilog,
     )
     _analyze_arguments(fit)
     fit.set_defaults(run=_fit)
