@@ -8,7 +8,7 @@ cycles, plots). The same-run baseline is the gait cycles' time normalization don
 before one spline fit per side served every stride and variable: one fit per stride and
 variable.
 
-    OPENBLAS_NUM_THREADS=1 python -m benchmarks.writing [--frames 10000] [--repeats 3]
+    OPENBLAS_NUM_THREADS=1 python -m benchmarks.writing [--frames 10000] [--repeats 3] [--no-baseline]
 
 Prints one JSON document (the machine's load average with it: the figures are wall-clock).
 """
@@ -84,6 +84,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.writing", description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=10_000)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--no-baseline", action="store_true", help="skip the per-stride baseline (~10 min)")
     args = parser.parse_args()
 
     from gaitjax.cycles import gait_cycles
@@ -118,7 +119,9 @@ def main() -> None:
         "per_group_s": {k: Stats.of(v).asdict() for k, v in groups.items()},
         "files": len(paths),
         "megabytes": round(megabytes, 1),
-        "baseline: cycles normalized one spline per stride and variable, s": per_stride_normalization(result),
+        "baseline: cycles normalized one spline per stride and variable, s": (
+            None if args.no_baseline else per_stride_normalization(result)
+        ),
         "load_average_1_5_15": os.getloadavg(),
         "cpus": os.cpu_count(),
     }
