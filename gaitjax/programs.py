@@ -245,7 +245,7 @@ def source_closure(module: str) -> list[Path]:
     """The source files a program defined in gaitjax module `module` can depend on: the module
     and every gaitjax module it imports, transitively (package ``__init__`` files only where a
     package itself is imported). A program defined outside gaitjax depends on all of gaitjax."""
-    if _module_file(module) is None or module.partition(".")[0] != "gaitjax":
+    if module.partition(".")[0] != "gaitjax" or _module_file(module) is None:
         return sorted(_PACKAGE.rglob("*.py"))
     seen, todo = set(), [module]
     while todo:
