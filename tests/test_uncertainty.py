@@ -1,0 +1,148 @@
+"""Monte Carlo uncertainty of the joint moments (docs/method.md §17), calibrated against truth.
+
+Truth: van den Bogert's ISB running with its exact moments, at 100 Hz markers and 1000 Hz
+plate, analysed at one cut-off (11.42 Hz, residual analysis' on the 1 mm trial of
+`test_pipeline_isb.py`). Twenty trials, each perturbed by the stated noise model: 1 mm white
+noise on every marker coordinate, the centre of pressure shifted by N(0, 3 mm), each segment's
+mass by 5 % (total held) and its centre of mass by N(0, 1 cm) in the table the trial is
+analysed with. Each trial's own Monte Carlo (40 samples through the run's programs) gives its
+band.
+
+Measured (20 trials × 61 frames): the 90 % band covers the pipeline's noise-free answer in
+86 / 88 / 85 % of frames at the hip, knee and ankle (Gaussian band of the same SD: 90 / 90 /
+89 %), and the Monte Carlo SD (RMS 5.6 / 2.3 / 1.7 N·m) is within 4 % of the spread of the
+twenty trials' moments. The true moment is covered less (73 / 72 / 60 %): the band is that
+of the noise, and at 11.4 Hz the filter's own bias (RMS 6.8 / 2.9 / 5.1 N·m from the truth,
+the ankle's at heel strike and push-off) is larger than the noise's SD at the knee and ankle.
+Where that bias is under half the band's half-width (39–45 of the 61 frames) the truth is
+covered in 84 / 87 / 84 % of frames.
+"""
+
+import numpy as np
+import pytest
+
+from gaitjax import programs
+from gaitjax.examples.isb import SEGMENTS, isb_running
+from gaitjax.pipeline import analyze_sagittal
+from gaitjax.uncertainty import SOURCES, Z90, NoiseModel, monte_carlo
+
+CUTOFF = 11.42  # Hz
+NOISE = NoiseModel(marker_sd=1e-3)
+JOINTS = ("hip_r", "knee_r", "ankle_r")
+SEEDS = 20
+SAMPLES = 40
+
+
+def _perturbed(data, seed, noise=NOISE):
+    """The trial as the noise model says a lab measures it: noisy markers, a shifted centre of
+    pressure, and the segment table the analysis believes."""
+    rng = np.random.default_rng(seed)
+    t = data.t[::100]
+    points = {}
+    for name, xyz in data.points.items():
+        p = xyz[::100].copy()
+        p[:, :2] += noise.marker_sd * rng.standard_normal((len(t), 2))
+        points[name] = p
+    cop = data.cop_x[::10] + noise.cop_sd * rng.standard_normal()
+    mass = np.array([s["mass"] for s in SEGMENTS.values()])
+    believed = mass * (1 + noise.mass_cv * rng.standard_normal(len(mass)))
+    believed *= mass.sum() / believed.sum()
+    segments = {
+        b: dict(
+            s,
+            mass=m,
+            inertia=s["inertia"] * m / s["mass"],
+            com=s["com"] + noise.com_sd * rng.standard_normal() / s["length"],
+        )
+        for (b, s), m in zip(SEGMENTS.items(), believed, strict=True)
+    }
+    return points, {"force": data.force[::10], "cop": cop}, segments
+
+
+@pytest.fixture(scope="module")
+def isb():
+    data = isb_running()
+    t, ft = data.t[::100], data.t[::10]
+    clean = {n: x[::100] for n, x in data.points.items()}
+    forces = {"force": data.force[::10], "cop": data.cop_x[::10]}
+    reference = analyze_sagittal(clean, t, forces, ft, segments=SEGMENTS, cutoff=CUTOFF)
+    ref = np.stack([reference.joint_moments()[j] for j in ("hip", "knee", "ankle")], axis=-1)
+    return data, t, ft, ref
+
+
+@pytest.fixture(scope="module")
+def seeds(isb):
+    """Each perturbed trial's run and its Monte Carlo band (hip, knee, ankle columns)."""
+    data, t, ft, _ = isb
+    out = []
+    for seed in range(SEEDS):
+        points, forces, segments = _perturbed(data, 100 + seed)
+        result = analyze_sagittal(points, t, forces, ft, segments=segments, cutoff=CUTOFF)
+        before = programs.stats()["compiled"]
+        u = monte_carlo(result, NOISE, samples=SAMPLES, seed=seed, contributions=False)
+        assert programs.stats()["compiled"] == before and u.stats["programs_compiled"] == 0
+        k = [u.names.index(j) for j in JOINTS]
+        out.append((u.nominal[:, k], u.sd[:, k], u.q05[:, k], u.q95[:, k]))
+    return [np.array(a) for a in zip(*out, strict=True)]  # each (seeds, T, 3)
+
+
+def test_samples_are_frames_of_the_runs_programs(isb):
+    """Another number of samples, or another trial, runs through the same executables."""
+    data, t, ft, _ = isb
+    points, forces, segments = _perturbed(data, 7)
+    result = analyze_sagittal(points, t, forces, ft, segments=segments, cutoff=CUTOFF)
+    before = programs.stats()
+    for n in (3, 17):
+        u = monte_carlo(result, NOISE, samples=n, seed=n, contributions=False)
+        assert u.samples.shape == (n, len(t), len(u.names))
+    after = programs.stats()
+    assert after["compiled"] == before["compiled"] and after["loaded"] == before["loaded"], (before, after)
+
+
+def test_band_covers_the_noise_free_answer(isb, seeds):
+    data, t, ft, ref = isb
+    nominal, sd, q05, q95 = seeds
+    covered = ((q05 <= ref) & (ref <= q95)).mean(axis=(0, 1))
+    gaussian = (np.abs(nominal - ref) <= Z90 * sd).mean(axis=(0, 1))
+    print("covered", covered, "gaussian", gaussian)
+    assert np.all((0.84 <= covered) & (covered <= 0.95)), covered  # 40-sample quantiles: a little narrow
+    assert np.all((0.85 <= gaussian) & (gaussian <= 0.95)), gaussian
+    # The Monte Carlo SD against the spread of the trials' answers (20 trials: ±16 % at 1σ per frame; ±4 % averaged).
+    spread = np.sqrt(np.mean((nominal - nominal.mean(axis=0)) ** 2 * SEEDS / (SEEDS - 1), axis=(0, 1)))
+    mc = np.sqrt(np.mean(sd**2, axis=(0, 1)))
+    print("mc sd", mc, "spread", spread)
+    np.testing.assert_allclose(mc, spread, rtol=0.12)
+
+
+def test_band_and_the_truth(isb, seeds):
+    """What the band does not cover: the filter's bias. Where the bias is within the band's
+    half-width the truth is covered as the noise-free answer is; over all frames it is not."""
+    data, t, ft, ref = isb
+    nominal, sd, q05, q95 = seeds
+    truth = data.moments[::100]
+    covered = ((q05 <= truth) & (truth <= q95)).mean(axis=(0, 1))
+    bias = np.abs(ref - truth)
+    small = bias < 0.5 * Z90 * sd.mean(axis=0)  # (T, 3): the bias under half the half-width
+    near = np.array([((q05 <= truth) & (truth <= q95))[:, small[:, j], j].mean() for j in range(3)])
+    print("truth covered", covered, "where the bias is small", near, "frames", small.sum(axis=0))
+    assert np.all(covered < 0.80), covered  # the band is the noise's, not the filter's
+    assert np.all(near >= 0.80), near
+    rms_bias = np.sqrt(np.mean(bias**2, axis=0))
+    assert np.all(rms_bias[1:] > np.sqrt(np.mean(sd**2, axis=(0, 1)))[1:]), rms_bias  # knee, ankle: bias > noise
+
+
+def test_centre_of_pressure_alone_is_exact(isb):
+    """A centre of pressure shifted by δ along the floor moves every joint's sagittal moment by
+    δ·F_y: the Monte Carlo SD of the COP alone is the samples' SD of δ times |F_y|, frame by frame."""
+    data, t, ft, _ = isb
+    points, forces, segments = _perturbed(data, 3)
+    result = analyze_sagittal(points, t, forces, ft, segments=segments, cutoff=CUTOFF)
+    n = 200
+    u = monte_carlo(result, NOISE.only("cop"), samples=n, seed=5, contributions=False)
+    fy = np.abs(result.ground["r"][0][:, 1])
+    on = fy > 100.0
+    for j in JOINTS:
+        ratio = u.column(j)[0][on] / fy[on]
+        assert np.ptp(ratio) < 1e-6 * ratio.mean()
+        assert abs(ratio.mean() / NOISE.cop_sd - 1) < 3 / np.sqrt(2 * n)
+    assert set(SOURCES) == {"markers", "hip_centre", "segments", "cop"}
