@@ -146,6 +146,7 @@ def _analyze_isb(args: argparse.Namespace) -> int:
         progress=_progress(time.perf_counter()),
     )
     truth = dict(zip(("hip", "knee", "ankle"), trial.moments[::step].T, strict=True))
+    result = _with_uncertainty(result, args, time.perf_counter())
     paths = write_outputs(result, args.out, truth=truth)
     summary = result.summary()
     print(
@@ -165,6 +166,27 @@ def _analyze_isb(args: argparse.Namespace) -> int:
     _print_warnings(result)
     print(f"wrote {len(paths)} files to {args.out}")
     return 0
+
+
+def _with_uncertainty(result, args: argparse.Namespace, start: float):
+    """`result` with its moments' uncertainty by ``--uncertainty`` (`gaitjax.uncertainty`), and a
+    line on what dominates it."""
+    if args.uncertainty == "off":
+        return result
+    from gaitjax.uncertainty import moment_uncertainty
+
+    _progress(start)(f"uncertainty_{args.uncertainty}")
+    result = moment_uncertainty(result, args.uncertainty, samples=args.samples)
+    u = result.uncertainty
+    side = result.sides[0]
+    shown = []
+    for joint in ("hip", "knee", "ankle"):
+        key = result.joints[side][joint][0]
+        name = key if key in u.names else f"{joint}_{side}"
+        rms = u.summary()["sd_rms"][name]
+        shown.append(f"{name} {rms:.2f} N·m ({u.dominant()[name]})")
+    print(f"uncertainty ({u.method}), RMS SD and its largest source: " + ", ".join(shown))
+    return result
 
 
 def _print_warnings(result) -> None:
@@ -276,6 +298,7 @@ def _analyze(args: argparse.Namespace) -> int:
             result, fit = fit_subject(result, free=free, steps=args.fit_steps, progress=_progress(start))
             if args.fit != "segments":
                 before = fit.residuals["before"]
+        result = _with_uncertainty(result, args, start)
         paths = write_outputs(result, args.out, fit=fit, progress=_progress(start))
     except (ValueError, KeyError, RuntimeError, OSError) as e:  # every gaitjax input error is one of these
         print(f"gaitjax {args.command}: {_one_line(e)}", file=sys.stderr)
@@ -478,6 +501,15 @@ def _analyze_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--fit-steps", type=int, help="optimizer steps of --fit (default 300 for the dynamics pass, 150 for segments)"
     )
+    parser.add_argument(
+        "--uncertainty",
+        choices=("off", "linear", "montecarlo"),
+        default="off",
+        help="each moment's uncertainty from marker noise, hip-centre error, segment parameters and the centre of "
+        "pressure (moments_uncertainty.csv, bands on the plots): 'linear' (first order by autodiff) or "
+        "'montecarlo' (--samples perturbed trials through the same programs); default off",
+    )
+    parser.add_argument("--samples", type=int, default=100, help="Monte Carlo samples of --uncertainty montecarlo")
     parser.add_argument(
         "--program-cache",
         metavar="DIR|off",

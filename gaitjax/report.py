@@ -29,6 +29,12 @@ paths = write_outputs(result, "out/")
   `fit.png`; after the dynamics pass also `moments_fitted.csv` (the corrected kinematics with
   the fitted segments) and `kinematics_fitted.csv`, beside the unfitted tables, and the fitted
   variant's residual columns in `residuals.csv`.
+- with the moments' uncertainty (`gaitjax.uncertainty.moment_uncertainty`, ``gaitjax analyze
+  --uncertainty``): `moments_uncertainty.csv` (`time`, then per column of `moments.csv` —
+  and the sagittal leg's ``hip_<side>`` — its SD and its 5 % and 95 % quantiles,
+  ``<column>_sd``, ``<column>_q05``, ``<column>_q95``), each source's share under
+  ``uncertainty`` in `summary.json`, the 90 % band on `moments.png` and, averaged over each
+  side's strides, on `cycles.png`.
 - `moments.png` (per side: hip, knee, ankle and support moments of the four variants, the
   paper's Figs 10–13), `residuals.png` (base residuals), `cutoff.png` (the curve the cut-off
   was chosen on: the residual's whiteness, the residual analysis, or the on-plate base residual
@@ -50,7 +56,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cycles import ANGLES, MOMENTS, PERCENT, GaitCycles, gait_cycles
+from .cycles import ANGLES, MOMENTS, PERCENT, GaitCycles, gait_cycles, normalize
 from .io import check_output_folder, replaced_folder, table_rows, write_csv, write_json_summary, write_sto
 from .io.trial import Table
 from .kinematics import driver_histories
@@ -84,6 +90,48 @@ def _moments_table(result: Result, variant: str) -> Table:
     for s in result.sides:
         cols[f"support_{s}"] = (result.joint_moments(variant, s)["support"], "N·m")
     return _table(cols)
+
+
+def _uncertainty_table(result: Result) -> Table:
+    """`moments_uncertainty.csv`: per moment column its SD, 5 % and 95 % quantiles."""
+    u = result.uncertainty
+    forces = {d.name for d in result.model.topology.drivers if d.kind == "position"}
+    cols = {"time": (result.t, "s")}
+    for k, name in enumerate(u.names):
+        unit = "N" if name in forces else "N·m"
+        for what, a in (("sd", u.sd), ("q05", u.q05), ("q95", u.q95)):
+            cols[f"{name}_{what}"] = (a[:, k], unit)
+    return _table(cols)
+
+
+def _band(result: Result, side: str, joint: str):
+    """The 90 % band ``(q05, q95)`` `(T,)` of a side's ``hip``/``knee``/``ankle``/``support``
+    moment (`Result.joint_moments`' convention), or ``None`` without an uncertainty."""
+    u = result.uncertainty
+    if u is None:
+        return None
+    key = f"support_{side}" if joint == "support" else result.joints[side][joint][0]
+    k = u.names.index(key if key in u.names else f"{joint}_{side}")
+    return u.q05[:, k], u.q95[:, k]
+
+
+def _cycle_bands(result: Result, cycles: GaitCycles) -> dict:
+    """``(side, variable)`` → the 90 % band's offsets from the moment `(2, 101)`, averaged over
+    the side's strides (`cycles.png`), in the curves' convention (extension +, per kg too)."""
+    out = {}
+    mass = result.subject.get("mass_kg")
+    for side in result.sides:
+        mine = [s for s in cycles.strides if s.side == side]
+        if result.uncertainty is None or not mine:
+            continue
+        nominal = result.joint_moments("mass_orthogonal", side)
+        for joint, (_, sign) in result.joints[side].items():
+            lo, hi = (sign * (b - nominal[joint]) for b in _band(result, side, joint))
+            offsets = normalize(result.t, np.column_stack([np.minimum(lo, hi), np.maximum(lo, hi)]), mine).mean(axis=0)
+            out[(side, MOMENTS[joint])] = offsets.T
+            if mass:
+                out[(side, MOMENTS[joint] + "_per_kg")] = offsets.T / mass
+    return out
 
 
 def _jcs_table(result: Result) -> Table | None:
@@ -136,6 +184,7 @@ OUTPUT_NAMES = frozenset(
         "fit.png",
         "moments_fitted.csv",
         "kinematics_fitted.csv",
+        "moments_uncertainty.csv",
         "status.json",  # a cohort's trial (`gaitjax.batch`)
     }
 )
@@ -218,6 +267,8 @@ def _write_outputs(result: Result, out, truth, fit, subject: str, trial: str | N
     write_csv(path("moments_nonconsistent.csv"), _moments_table(result, "nonconsistent"))
     write_csv(path("moments_consistent_positions.csv"), _moments_table(result, "consistent_positions"))
     write_csv(path("moments_consistent.csv"), _moments_table(result, "consistent"))
+    if result.uncertainty is not None:
+        write_csv(path("moments_uncertainty.csv"), _uncertainty_table(result))
     jcs = _jcs_table(result)
     if jcs is not None:
         write_csv(path("moments_jcs.csv"), jcs)
@@ -260,7 +311,7 @@ def _write_outputs(result: Result, out, truth, fit, subject: str, trial: str | N
     trial = trial or Path(str(result.subject.get("markers") or "trial")).stem
     write_cycles(path("cycles.csv"), cycles, subject, trial)
     progress("write_plots")
-    plot_cycles(cycles, path("cycles.png"))
+    plot_cycles(cycles, path("cycles.png"), bands=_cycle_bands(result, cycles))
     _plot_moments(result, path("moments.png"), truth)
     _plot_residuals(result, path("residuals.png"))
     _plot_cutoff(result, path("cutoff.png"))
@@ -298,10 +349,11 @@ def _write_events(path: str, cycles: GaitCycles) -> None:
         writer.writerows(rows)
 
 
-def plot_cycles(cycles: GaitCycles, png: str, *, title: str | None = None) -> None:
+def plot_cycles(cycles: GaitCycles, png: str, *, title: str | None = None, bands: dict | None = None) -> None:
     """`cycles.png`: hip, knee and ankle moments (N·m/kg when the mass is known) and angles over
     the gait cycle, mean ± SD per side over the strides, the mean toe off as a dashed line
-    (stance before, swing after)."""
+    (stance before, swing after); `bands`: ``(side, variable)`` → `(2, 101)` offsets of a
+    within-trial 90 % band from the mean, drawn dotted."""
     fig, axes = _figure(2, 3, figsize=(13, 6.4), sharex=True)
     if title:
         fig.subplots_adjust(top=1 - 0.6 / 6.4)
@@ -319,6 +371,12 @@ def plot_cycles(cycles: GaitCycles, png: str, *, title: str | None = None) -> No
                 n = len(cycles.curves[(side, variable)])
                 ax.fill_between(PERCENT, mean - sd, mean + sd, color=colours[side], alpha=0.2, lw=0)
                 ax.plot(PERCENT, mean, color=colours[side], label=f"{side} ({n} stride{'s' * (n > 1)})")
+                if bands and (side, variable) in bands:
+                    lo, hi = bands[(side, variable)]
+                    ax.plot(
+                        PERCENT, mean + lo, ":", color=colours[side], lw=1.0, label=f"{side}: 90 % band, within trial"
+                    )
+                    ax.plot(PERCENT, mean + hi, ":", color=colours[side], lw=1.0)
                 stance = np.nanmean([s.stance_percent for s in cycles.strides if s.side == side])
                 if np.isfinite(stance):
                     ax.axvline(stance, color=colours[side], ls="--", lw=0.8)
@@ -427,6 +485,10 @@ def _plot_moments(result: Result, png: str, truth) -> None:
         for ax, joint in zip(row, ("hip", "knee", "ankle", "support"), strict=True):
             for v in VARIANTS:
                 ax.plot(result.t, m[v][joint], _STYLES[v], label=_LABELS[v])
+            band = _band(result, s, joint)
+            if band is not None:
+                label = f"90 % band ({result.uncertainty.method})"
+                ax.fill_between(result.t, *band, color="C0", alpha=0.25, lw=0, label=label)
             if truth is not None and s == sides[0] and joint in truth:
                 ax.plot(result.t, truth[joint], "k", lw=0.8, label="true")
             key = result.joints[s].get(joint, ("support",))[0]

@@ -18,13 +18,18 @@ Where that bias is under half the band's half-width (39–45 of the 61 frames) t
 covered in 84 / 87 / 84 % of frames.
 """
 
+import csv
+import json
+
 import numpy as np
 import pytest
 
 from gaitjax import programs
+from gaitjax.cli import main
 from gaitjax.examples.isb import SEGMENTS, isb_running
 from gaitjax.pipeline import analyze_sagittal
-from gaitjax.uncertainty import SOURCES, Z90, NoiseModel, monte_carlo
+from gaitjax.report import write_outputs
+from gaitjax.uncertainty import SOURCES, Z90, NoiseModel, linearized, moment_uncertainty, monte_carlo
 
 CUTOFF = 11.42  # Hz
 NOISE = NoiseModel(marker_sd=1e-3)
@@ -146,3 +151,95 @@ def test_centre_of_pressure_alone_is_exact(isb):
         assert np.ptp(ratio) < 1e-6 * ratio.mean()
         assert abs(ratio.mean() / NOISE.cop_sd - 1) < 3 / np.sqrt(2 * n)
     assert set(SOURCES) == {"markers", "hip_centre", "segments", "cop"}
+
+
+@pytest.fixture(scope="module")
+def one_trial(isb):
+    data, t, ft, _ = isb
+    points, forces, segments = _perturbed(data, 11)
+    return analyze_sagittal(points, t, forces, ft, segments=segments, cutoff=CUTOFF)
+
+
+def _rms_sd(u):
+    k = [u.names.index(j) for j in JOINTS]
+    return np.sqrt(np.mean(u.sd[:, k] ** 2, axis=0)), u.sd[:, k]
+
+
+@pytest.mark.slow  # the linearized program's first compile: about a minute on this machine
+def test_linear_centre_of_pressure_is_exact(one_trial):
+    """The linearized SD of a COP shift: exactly ``σ_p |F_y|`` at every joint and frame, and the
+    program's own moments are the run's."""
+    u = linearized(one_trial, NOISE.only("cop"))
+    assert u.stats["nominal_agreement"] < 1e-9
+    fy = np.abs(one_trial.ground["r"][0][:, 1])
+    on = fy > 100.0
+    _, sd = _rms_sd(u)
+    np.testing.assert_allclose(sd[on], NOISE.cop_sd * fy[on, None] * np.ones((1, 3)), rtol=1e-9)
+
+
+@pytest.mark.slow
+def test_linear_against_monte_carlo(one_trial):
+    """Near-linear sources: the linearized SD (RMS over frames) within 20 % of a 200-sample
+    Monte Carlo's (measured within 5 %: markers 1.04–1.05 — the 16 random directions' estimate
+    — segments 0.97–1.00, the COP 1.00), per source and in all. Not linear: segment masses 30 %
+    and centres of mass 5 cm off, where the moments' quadratic dependence on the centre of mass
+    shows (linear ÷ Monte Carlo 0.89 / 0.86 / 0.78). Marker noise stays linear even at 20 mm
+    (the same ratio as at 1 mm): in natural coordinates the mass matrix of a two-point body is
+    constant, and the response is nearly as linear as the filter."""
+    compiled = programs.stats()["compiled"]
+    for noise in (NOISE, NOISE.only("markers"), NOISE.only("segments"), NOISE.only("cop")):
+        lin, _ = _rms_sd(linearized(one_trial, noise))
+        mc, _ = _rms_sd(monte_carlo(one_trial, noise, samples=200, seed=3, contributions=False))
+        print(noise, lin / mc)
+        np.testing.assert_allclose(lin, mc, rtol=0.2)
+    wide = NoiseModel(mass_cv=0.3, com_sd=0.05).only("segments")
+    ratio = (
+        _rms_sd(linearized(one_trial, wide))[0]
+        / _rms_sd(monte_carlo(one_trial, wide, samples=200, seed=3, contributions=False))[0]
+    )
+    print("segments 30 %, 5 cm", ratio)
+    assert np.all(ratio < 0.95) and ratio[2] < 0.85, ratio
+    small, large = (
+        _rms_sd(linearized(one_trial, NoiseModel(marker_sd=s).only("markers")))[0]
+        / _rms_sd(
+            monte_carlo(one_trial, NoiseModel(marker_sd=s).only("markers"), samples=200, seed=3, contributions=False)
+        )[0]
+        for s in (1e-3, 2e-2)
+    )
+    np.testing.assert_allclose(large, small, rtol=0.02)
+    assert programs.stats()["compiled"] <= compiled + 1  # one program for every noise model
+
+
+def test_outputs_carry_the_uncertainty(one_trial, tmp_path):
+    """`moments_uncertainty.csv` holds each column's SD and quantiles as computed, summary.json
+    each source's share, and a folder with them is one `write_outputs` writes again."""
+    result = moment_uncertainty(one_trial, "montecarlo", samples=20, noise=NOISE)
+    u = result.uncertainty
+    paths = write_outputs(result, tmp_path / "out")
+    assert str(tmp_path / "out" / "moments_uncertainty.csv") in paths
+    with open(tmp_path / "out" / "moments_uncertainty.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    head = [h.split(" [")[0] for h in rows[0]]
+    assert head == ["time"] + [f"{n}_{w}" for n in u.names for w in ("sd", "q05", "q95")]
+    values = np.array(rows[1:], dtype=float)
+    np.testing.assert_allclose(values[:, 1::3], u.sd, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(values[:, 3::3], u.q95, rtol=1e-9, atol=1e-12)
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())["uncertainty"]
+    assert summary["method"] == "montecarlo" and set(summary["contributions_sd_rms"]) == set(SOURCES)
+    assert summary["dominant_source"]["ankle_r"] == u.dominant()["ankle_r"]
+    write_outputs(result, tmp_path / "out")  # its own folder: written again
+    with pytest.raises(ValueError, match="uncertainty method"):
+        moment_uncertainty(one_trial, "bootstrap")
+
+
+@pytest.mark.slow
+def test_cli_uncertainty(tmp_path):
+    out = tmp_path / "isb"
+    assert (
+        main(
+            ["analyze", "--example", "isb-running", "--uncertainty", "montecarlo", "--samples", "10", "--out", str(out)]
+        )
+        == 0
+    )
+    assert (out / "moments_uncertainty.csv").is_file()
+    assert json.loads((out / "summary.json").read_text())["uncertainty"]["stats"]["samples"] == 10

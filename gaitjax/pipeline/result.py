@@ -53,6 +53,8 @@ class Result:
       of its search band or grid) and on every frame a solve flagged (its own
       check failed: docs/method.md §12; `flagged_frames`), also in `summary()` and printed by
       ``gaitjax analyze``.
+    - `uncertainty`: the moments' `gaitjax.uncertainty.Uncertainty` once
+      `gaitjax.uncertainty.moment_uncertainty` has estimated it, else ``None``.
     """
 
     t: np.ndarray
@@ -74,6 +76,7 @@ class Result:
     timings: dict = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
     dynamic_curve: dict | None = None
+    uncertainty: object = None
 
     @classmethod
     def of(cls, t, cutoffs, residual, points, ground, subject, solved, about, stage, warnings, landmarks=None):
@@ -171,6 +174,8 @@ class Result:
             "programs": {"cache_dir": str(programs.cache_dir()), "this_process": programs.stats()},
         }
         out["cutoff_choice"] = self.cutoff_choice()
+        if self.uncertainty is not None:
+            out["uncertainty"] = self.uncertainty.summary()
         if isinstance(self.residual, ResidualAnalysis):
             out["residual_analysis"] = {
                 "search_range_hz": list(self.residual.search_range),

@@ -1,25 +1,33 @@
 """Every joint moment with its uncertainty (docs/method.md §17).
 
 ```python
+result = moment_uncertainty(result, "linear")                     # Result.uncertainty
+u = linearized(result)                                           # first order, by autodiff
 u = monte_carlo(result, NoiseModel(cop_sd=0.005), samples=100)   # through the run's programs
 sd, q05, q95 = u.column("knee_r_flexion")
 u.dominant()                                                     # column → the largest source
 ```
 """
 
+from .estimate import METHODS, moment_uncertainty
+from .linear import MARKER_DIRECTIONS, linearized
 from .montecarlo import draw, monte_carlo, propagate
 from .noise import HIP_CENTRE_SD, MARKER_SD, SOURCES, NoiseModel
 from .result import Z90, Uncertainty, moment_columns
 
 __all__ = [
     "HIP_CENTRE_SD",
+    "MARKER_DIRECTIONS",
     "MARKER_SD",
+    "METHODS",
     "NoiseModel",
     "SOURCES",
     "Uncertainty",
     "Z90",
     "draw",
+    "linearized",
     "moment_columns",
+    "moment_uncertainty",
     "monte_carlo",
     "propagate",
 ]

@@ -89,7 +89,7 @@ def draw(result, noise: NoiseModel, n: int, rng: np.random.Generator) -> Draws:
 
 
 def propagate(result, draws: Draws) -> tuple[tuple[str, ...], np.ndarray]:
-    """Every draw through the run's pipeline from step 5 (docs/method.md §8: consistent
+    """Every draw through the run's pipeline from step 5 (docs/method.md §10: consistent
     positions, the spline derivatives of the measured coordinates projected mass-orthogonally,
     inverse dynamics), the samples stacked as frames. The model stays the run's (its lengths are
     trial averages, which the noise hardly moves) and so does the projection's metric.
