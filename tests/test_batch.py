@@ -107,6 +107,8 @@ def _write(tmp_path, text: str) -> Path:
             r"line 29 \(\[subjects.S03\] marker_map\): marker map plug-in-gait not found; give a TOML file or one",
         ),
         (('cutoff = "residual"', 'cutoff = "residual"\nup = "x"'), r"up must be one of \('y', 'z'\)"),
+        (('cutoff = "residual"', 'cutoff = "residual"\nuncertainty = "bootstrap"'), r"uncertainty must be one of"),
+        (('cutoff = "residual"', 'cutoff = "residual"\nsamples = 1'), r"samples must be at least 2"),
     ],
 )
 def test_bad_manifests_are_refused_naming_the_line(tmp_path, change, message):
@@ -141,6 +143,7 @@ def test_the_inputs_digest_changes_with_every_input(study, tmp_path):
         batch.input_digest(replace(spec, mass=80.0)),
         batch.input_digest(replace(spec, cutoff=6.0)),
         batch.input_digest(replace(spec, model="lower-body")),
+        batch.input_digest(replace(spec, uncertainty="linear")),
     ]
     trc = tmp_path / "subject01_walk1.trc"
     trc.write_text(trc.read_text().replace("\t617.247620\t", "\t617.247621\t", 1))

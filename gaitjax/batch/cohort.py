@@ -5,7 +5,8 @@ finished in an earlier run count too):
   frames, cut-off, max|Φ| after the projection, convergence, flagged frames, peak base
   residuals, peak plantarflexor moments, strides per side, seconds, the plausibility checks
   that flagged (``flags``) or repaired (``repaired``) and each check's value (``check_<name>``,
-  docs/method.md §16);
+  docs/method.md §16); with the manifest's ``uncertainty``, each hip, knee and ankle moment
+  column's within-trial RMS SD (``uncertainty_sd_<column>``, docs/method.md §17);
 - ``cycles.csv``: every trial's ``cycles.csv`` rows in one long table;
 - ``cycles.png`` (all strides of the cohort) and ``<subject>_cycles.png`` (each subject's):
   mean ± SD per side over the gait cycle.

@@ -7,6 +7,8 @@ model = "whole-body"            # or "lower-body", or "sagittal" (then also side
 cutoff = "auto"                 # or "residual", "dynamic", or a frequency in Hz
 up = "z"                        # optional: the files' vertical axis, as gaitjax analyze --up
 units = "mm"                    # optional: for marker files whose header declares none
+uncertainty = "linear"          # optional: "off" (default), "linear" or "montecarlo" (gaitjax.uncertainty)
+samples = 100                   # optional: the Monte Carlo's samples
 
 [subjects.S01]
 mass = 72.6                     # kg (required)
@@ -44,6 +46,8 @@ _TRIAL_KEYS = {
     "cutoff": (str, float),
     "up": str,
     "units": str,
+    "uncertainty": str,
+    "samples": int,
 }
 _MODELS = ("whole-body", "lower-body", "sagittal")
 _CUTOFFS = ("auto", "residual", "dynamic")  # gaitjax.pipeline.condition.CUTOFF_METHODS
@@ -72,6 +76,8 @@ class TrialSpec:
     cutoff: str | float = "auto"
     up: str | None = None
     units: str | None = None
+    uncertainty: str = "off"
+    samples: int = 100
 
     @property
     def name(self) -> str:
@@ -143,7 +149,13 @@ def load_manifest(path) -> Manifest:
                 raise where.error(theader, "model", f"model must be one of {_MODELS}, got {trial['model']!r}")
             if trial.get("side", "r") not in ("r", "l"):
                 raise where.error(theader, "side", f"side must be 'r' or 'l', got {trial['side']!r}")
-            for key, allowed in (("up", ("y", "z")), ("units", ("mm", "cm", "m"))):
+            if trial.get("samples", 2) < 2:
+                raise where.error(theader, "samples", f"samples must be at least 2, got {trial['samples']}")
+            for key, allowed in (
+                ("up", ("y", "z")),
+                ("units", ("mm", "cm", "m")),
+                ("uncertainty", ("off", "linear", "montecarlo")),  # gaitjax.uncertainty.METHODS
+            ):
                 if trial.get(key, allowed[0]) not in allowed:
                     raise where.error(theader, key, f"{key} must be one of {allowed}, got {trial[key]!r}")
             files = {k: _existing(root, spec.get(k), header, k, where) for k in ("static", "segments")}
@@ -153,7 +165,8 @@ def load_manifest(path) -> Manifest:
                 marker_map = str(_existing(root, marker_map, header, "marker_map", where))
             if marker_map is not None:
                 _check_map(marker_map, header, where)
-            options = {k: trial[k] for k in ("model", "side", "cutoff", "up", "units") if k in trial}
+            keys = ("model", "side", "cutoff", "up", "units", "uncertainty", "samples")
+            options = {k: trial[k] for k in keys if k in trial}
             trials.append(
                 TrialSpec(
                     subject,

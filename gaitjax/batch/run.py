@@ -28,6 +28,7 @@ from ..io import check_output_folder, collected_warnings
 from ..pipeline import analyze_trial
 from ..pipeline.inputs import read_lab_files
 from ..report import write_outputs
+from ..uncertainty import moment_uncertainty
 from .cohort import write_cohort
 from .manifest import Manifest, TrialSpec, load_manifest
 
@@ -168,7 +169,10 @@ def input_digest(spec: TrialSpec) -> str:
     what = {
         "files": {k: _file_digest(p) for k, p in files.items() if p is not None},
         "subject": {"mass": spec.mass, "height": spec.height},
-        "options": {k: getattr(spec, k) for k in ("model", "side", "cutoff", "up", "units", "marker_map")},
+        "options": {
+            k: getattr(spec, k)
+            for k in ("model", "side", "cutoff", "up", "units", "marker_map", "uncertainty", "samples")
+        },
         "gaitjax": _version(),
     }
     return hashlib.sha256(json.dumps(what, sort_keys=True, default=str).encode()).hexdigest()
@@ -207,7 +211,7 @@ def _analyze(spec: TrialSpec):
         up=spec.up,
         units=spec.units,
     )
-    return analyze_trial(
+    result = analyze_trial(
         files.markers,
         files.plates,
         marker_map=files.marker_map,
@@ -219,6 +223,7 @@ def _analyze(spec: TrialSpec):
         segments=spec.segments,
         cutoff=spec.cutoff,
     )
+    return moment_uncertainty(result, spec.uncertainty, samples=spec.samples)
 
 
 def _finished(out: Path, spec: TrialSpec) -> dict | None:
@@ -266,6 +271,9 @@ def _row(
         row[f"peak_plantarflexor_{side}_nm_per_kg"] = value
     for side, cycle in summary.get("gait_cycle", {}).items():
         row[f"strides_{side}"] = cycle["strides"]
+    for name, sd in summary.get("uncertainty", {}).get("sd_rms", {}).items():
+        if name.startswith(("hip_", "knee_", "ankle_")):  # within-trial: RMS SD over the trial
+            row[f"uncertainty_sd_{name}"] = sd
     return row
 
 
