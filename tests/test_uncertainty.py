@@ -243,3 +243,17 @@ def test_cli_uncertainty(tmp_path):
     )
     assert (out / "moments_uncertainty.csv").is_file()
     assert json.loads((out / "summary.json").read_text())["uncertainty"]["stats"]["samples"] == 10
+
+
+@pytest.mark.slow
+def test_walking_without_noise_is_the_run():
+    """The 33-body walking trial with every source off: each Monte Carlo sample, and the
+    linearized program's own moments, are the run's."""
+    from gaitjax.examples import walking_example
+
+    result = walking_example().analyze()
+    off = NoiseModel(marker_sd=0.0, hip_centre_sd={}, mass_cv=0.0, com_sd=0.0, cop_sd=0.0)
+    u = monte_carlo(result, off, samples=2, contributions=False)
+    scale = np.abs(u.nominal).max(axis=0) + 1.0
+    assert np.max(np.abs(u.samples - u.nominal) / scale) < 1e-8
+    assert u.stats["programs_compiled"] == 0

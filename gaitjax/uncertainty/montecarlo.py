@@ -51,7 +51,8 @@ def hip_methods(result) -> dict[str, str]:
 
 
 def draw(result, noise: NoiseModel, n: int, rng: np.random.Generator) -> Draws:
-    """`n` perturbed copies of `result`'s filtered points, ground reaction and segments."""
+    """`n` perturbed copies of `result`'s filtered points (with the marker map's unit vectors the
+    model was given, unperturbed), ground reaction and segments."""
     t = np.asarray(result.t)
     fs = 1.0 / float(np.median(np.diff(t)))
     names = [p for p in result.model.topology.point_names if p in result.points]
@@ -68,8 +69,10 @@ def draw(result, noise: NoiseModel, n: int, rng: np.random.Generator) -> Draws:
         if s > 0:
             offsets[:, :, k] += s * rng.standard_normal((n, 1, 3)) * moving[k]
     points = {p: X[None, :, k] + offsets[:, :, k] for k, p in enumerate(names)}
-    for p, v in result.points.items():
-        points.setdefault(p, np.broadcast_to(np.asarray(v), (n, *np.shape(v))))
+    vectors = result.landmarks.vectors if result.landmarks is not None else {}
+    for v in result.model.topology.vector_names:  # the marker map's vectors, as the run used them
+        if v in vectors:
+            points[v] = np.broadcast_to(np.asarray(vectors[v]), (n, *np.shape(vectors[v])))
     ground = {}
     for s, (f, m) in result.ground.items():
         f, m = np.asarray(f), np.asarray(m)

@@ -61,8 +61,10 @@ class Uncertainty:
         return self.sd[:, k], self.q05[:, k], self.q95[:, k]
 
     def dominant(self) -> dict[str, str]:
-        """Column → the source whose contribution is largest."""
+        """Column → the source whose contribution is largest (empty without contributions)."""
         keys = list(self.contributions)
+        if not keys:
+            return {}
         c = np.stack([self.contributions[s] for s in keys])
         return {n: keys[int(np.argmax(c[:, k]))] for k, n in enumerate(self.names)}
 
