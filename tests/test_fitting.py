@@ -28,6 +28,11 @@ from gaitjax.testing.models import double_pendulum, smooth_motion
 SEGMENT_GROUPS = {name: bodies for name, (_, bodies, _, _) in SEGMENTS.items()}
 
 
+def value(problem, params) -> float:
+    """``J(params)`` from the gradient's program (the checks compile one program a problem, not two)."""
+    return float(problem.value_and_grad(params)[0])
+
+
 def fd_check(problem, params, grad, kind, seed=0, rel=1e-5):
     """Directional derivative of ``J`` along a random direction of one kind: autodiff vs central
     differences with a step of 10⁻⁵ of the kind's scale."""
@@ -38,7 +43,7 @@ def fd_check(problem, params, grad, kind, seed=0, rel=1e-5):
     def moved(s):
         return replace(params, **{kind: jax.tree.map(lambda a, d: a + s * h * d, getattr(params, kind), v)})
 
-    fd = (problem.value(moved(1.0)) - problem.value(moved(-1.0))) / (2 * h)
+    fd = (value(problem, moved(1.0)) - value(problem, moved(-1.0))) / (2 * h)
     ad = sum(jnp.sum(g * d) for g, d in zip(jax.tree.leaves(getattr(grad, kind)), jax.tree.leaves(v), strict=True))
     assert abs(float(ad)) > 0, kind
     np.testing.assert_allclose(float(ad), float(fd), rtol=rel, err_msg=kind)
@@ -179,15 +184,15 @@ def test_residual_terms_weigh_only_the_measured_frames(pendulum_trial, pass_prob
     """A load changed at a frame of weight zero leaves the objective as it was; at a weighted
     frame it does not."""
     tree, trial, inertia = pendulum_trial
-    base = float(pass_problem.value(pass_problem.initial))
+    base = value(pass_problem, pass_problem.initial)
 
     def pushed(frame):
         tr = pass_problem.trials[0]
         loads = replace(tr.loads, force=jnp.asarray(tr.loads.force).at[frame].add(30.0))
         return replace(pass_problem, trials=(replace(tr, loads=loads),))
 
-    assert float(pushed(0).value(pass_problem.initial)) == pytest.approx(base, rel=1e-14)
-    assert abs(float(pushed(5).value(pass_problem.initial)) - base) > 1e-3 * base
+    assert value(pushed(0), pass_problem.initial) == pytest.approx(base, rel=1e-14)
+    assert abs(value(pushed(5), pass_problem.initial) - base) > 1e-3 * base
 
 
 def test_implicit_gradient_matches_unrolled_newton(pendulum_trial, kinematic_problem):
@@ -243,7 +248,7 @@ def test_two_trials_add_up(pendulum_trial):
     tree, trial, inertia = pendulum_trial
     once = fitting.fit_problem(tree.model, [trial], inertia=inertia, free=INERTIAL)
     twice = fitting.fit_problem(tree.model, [trial, trial], inertia=inertia, free=INERTIAL)
-    np.testing.assert_allclose(float(twice.value(twice.initial)), float(once.value(once.initial)), rtol=1e-12)
+    np.testing.assert_allclose(value(twice, twice.initial), value(once, once.initial), rtol=1e-12)
 
 
 # ---------------------------------------------------------------------- bad input

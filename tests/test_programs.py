@@ -117,10 +117,17 @@ _SCRIPT = textwrap.dedent(
 )
 
 
+#: The cache's mechanics do not depend on how well XLA optimizes the object code: these processes
+#: compile with LLVM's optimizations off, four times faster (their own cache entries, as the
+#: flags are part of an entry's key).
+_QUICK_COMPILE = "--xla_cpu_use_fusion_emitters=false --xla_backend_optimization_level=0"
+
+
 def _run(env) -> dict:
     """`_SCRIPT` in a new process with `env`; without the test run's JAX compilation cache
     (`conftest.py`) unless `env` gives one, so that only gaitjax's own cache is at work."""
     inherited = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    inherited["XLA_FLAGS"] = _QUICK_COMPILE
     out = subprocess.run(
         [sys.executable, "-c", _SCRIPT], env=inherited | env, capture_output=True, text=True, timeout=600
     )
