@@ -9,6 +9,9 @@ subject's constants (lengths, angles, masses, …) are arguments of the program,
 inside it, so another subject, another trial length, other marker data or loads, and the four
 kinematic variants all run through the same executable.
 
+Whole-trial functions of pytrees (the fitting objective and its gradient) run as a `Program`:
+one executable per argument structure, kept the same way.
+
 Executables are also kept on disk, in `cache_dir()`: a later process loads them and neither
 traces, lowers nor compiles. An entry's name is a SHA-256 digest of everything the executable
 depends on — the stage, the static structure (a digest of the `Topology` and the other static
@@ -35,11 +38,14 @@ stats()   # {'compiled': …, 'loaded': …, 'reused': …} for this process
 from __future__ import annotations
 
 import ast
+import base64
 import dataclasses
 import enum
+import functools
 import hashlib
 import json
 import os
+import pickle
 import platform
 import threading
 import warnings
@@ -56,6 +62,7 @@ __all__ = [
     "CHUNK",
     "DENSE_CHUNK",
     "FrameProgram",
+    "Program",
     "cache_dir",
     "chunk_by_method",
     "clear_memory",
@@ -125,7 +132,7 @@ def stats() -> dict[str, int]:
 
 def clear_memory() -> None:
     """Forget this process's executables (the on-disk cache stays)."""
-    for program in FrameProgram.instances:
+    for program in (*FrameProgram.instances, *Program.instances):
         program.executables.clear()
 
 
@@ -398,6 +405,73 @@ class FrameProgram:
         return f"FrameProgram({self.name!r}, {len(self.executables)} executables)"
 
 
+class Program:
+    """A function of pytrees of arrays (static data in the pytrees' structure), compiled once
+    per argument structure and kept in the program cache as a `FrameProgram` is: a later
+    process loads it and neither traces, lowers nor compiles it. Called inside a trace (with
+    tracers among its arguments) it is `fn` itself, traced into the caller.
+
+    **Arguments:** `name` (the cache entry's prefix); `fn(*args)`, pure, returning a pytree of
+    arrays.
+    """
+
+    instances: list[Program] = []
+
+    def __init__(self, name: str, fn: Callable):
+        self.name, self.fn = name, fn
+        self.executables: dict = {}
+        functools.update_wrapper(self, fn)
+        Program.instances.append(self)
+
+    def __call__(self, *args):
+        leaves, tree = jax.tree_util.tree_flatten(args)
+        if any(isinstance(x, jax.core.Tracer) for x in leaves):
+            return self.fn(*args)
+        leaves = [_canonical(x) for x in leaves]
+        key = (tree, tuple((x.shape, x.dtype.str) for x in leaves))
+        entry = self.executables.get(key)
+        if entry is None:
+            entry = self.executables[key] = self._build(*key)
+        else:
+            _count("reused")
+        run, out_tree = entry
+        return jax.tree_util.tree_unflatten(out_tree, run(*leaves))
+
+    def _build(self, tree, signature):
+        traced = {}
+
+        def flat_fn(*leaves):
+            out, traced["tree"] = jax.tree_util.tree_flatten(self.fn(*jax.tree_util.tree_unflatten(tree, leaves)))
+            return out
+
+        root = cache_dir()
+        path = None
+        if root is not None:
+            description = json.dumps(
+                [
+                    self.name,
+                    _qualname(self.fn),
+                    _treedef(tree),
+                    [[list(s), d] for s, d in signature],
+                    _source_digest(self.fn.__module__),
+                    _environment(),
+                ]
+            )
+            path = root / "programs" / f"{self.name}-{hashlib.sha256(description.encode()).hexdigest()[:32]}.bin"
+            if path.exists():
+                loaded = _load(path, len(signature), out_tree=True)
+                if loaded is not None:
+                    _count("loaded")
+                    _touch(path)
+                    return loaded
+        _from_jax_cache.seen = False
+        compiled = jax.jit(flat_fn).lower(*[jax.ShapeDtypeStruct(s, d) for s, d in signature]).compile()
+        _count("compiled")
+        if path is not None and not _from_jax_cache.seen:
+            _store(path, compiled, len(signature), traced["tree"])
+        return compiled, traced["tree"]
+
+
 #: Whether this thread's last compile was served by JAX's own persistent cache (when a user has
 #: it on: ``JAX_COMPILATION_CACHE_DIR``). Such an executable keeps no object code to serialize
 #: again, and stored here it would fail to load in the next process; JAX's cache serves it then.
@@ -438,8 +512,9 @@ def _register_custom_calls() -> None:
         _custom_calls_ready = True
 
 
-def _load(path: Path, n_in: int):
-    """The executable stored at `path`, or ``None`` (with a warning) if it cannot be used."""
+def _load(path: Path, n_in: int, out_tree: bool = False):
+    """The executable stored at `path` (with its output treedef if `out_tree`), or ``None``
+    (with a warning) if it cannot be used."""
     try:
         blob = path.read_bytes()
         if not blob.startswith(_FORMAT):
@@ -450,7 +525,8 @@ def _load(path: Path, n_in: int):
             raise ValueError("checksum or signature mismatch")
         if meta.get("lapack", True):  # (initializing the kernels imports SciPy's LAPACK: only when needed)
             _register_custom_calls()
-        return serialize_executable.deserialize_and_load(payload, _tree_of(n_in, True), _tree_of(meta["n_out"], False))
+        run = serialize_executable.deserialize_and_load(payload, _tree_of(n_in, True), _tree_of(meta["n_out"], False))
+        return (run, pickle.loads(base64.b64decode(meta["out_tree"]))) if out_tree else run
     except Exception as e:  # noqa: BLE001  (any failure to load means: rebuild)
         _warn_once(
             f"gaitjax: ignoring the unreadable program cache entry {path} ({type(e).__name__}: {e}); compiling it again"
@@ -467,16 +543,18 @@ def _calls_lapack(compiled) -> bool:
         return True
 
 
-def _store(path: Path, compiled, n_in: int) -> None:
+def _store(path: Path, compiled, n_in: int, out_tree=None) -> None:
     try:
-        payload, _, out_tree = serialize_executable.serialize(compiled)
+        payload, _, flat_out = serialize_executable.serialize(compiled)
         meta = {
             "sha256": hashlib.sha256(payload).hexdigest(),
             "n_in": n_in,
-            "n_out": out_tree.num_leaves,
+            "n_out": flat_out.num_leaves,
             "jax": jax.__version__,
             "lapack": _calls_lapack(compiled),
         }
+        if out_tree is not None:
+            meta["out_tree"] = base64.b64encode(pickle.dumps(out_tree)).decode()
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".tmp{os.getpid()}")
         tmp.write_bytes(_FORMAT + json.dumps(meta).encode() + b"\n" + payload)

@@ -7,8 +7,10 @@ import os
 import subprocess
 import sys
 import textwrap
+from dataclasses import dataclass
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import as_data, exact_trial
@@ -289,3 +291,44 @@ def test_prepared_programs_are_built_once_and_agree(tmp_path, monkeypatch):
     assert programs.stats()["compiled"] - before["compiled"] == 1
     with pytest.raises(ValueError, match="same number of frames"):
         program(np.eye(3), (np.zeros((4, 3)), np.zeros((5, 3))))
+
+
+@dataclass(frozen=True)
+class _Scaled:
+    """A pytree with static data (`power`), as a `FitProblem` has (its weights, groups, options)."""
+
+    x: jax.Array
+    power: int
+
+
+jax.tree_util.register_dataclass(_Scaled, data_fields=["x"], meta_fields=["power"])
+
+
+def _moments(s: _Scaled, w):
+    return {"sum": jnp.sum(w * s.x**s.power)}, _Scaled(s.x * w, s.power)
+
+
+def test_a_whole_program_is_stored_with_its_output_structure_and_loaded(tmp_path, monkeypatch):
+    """`Program` (the fitting objective's form): compiled once per argument structure; after the
+    process forgets it, loaded from the cache with its output pytree, not traced or compiled;
+    other static data makes another program; inside a trace it is the plain function."""
+    monkeypatch.setenv("GAITJAX_CACHE_DIR", str(tmp_path))
+    program = programs.Program("probe_whole", _moments)
+    s, w = _Scaled(np.arange(4.0), 2), np.linspace(0.5, 2.0, 4)
+    expected = _moments(s, w)
+    before = programs.stats()
+    first = program(s, w)
+    program.executables.clear()
+    second = program(s, w)
+    after = programs.stats()
+    assert after["compiled"] - before["compiled"] == 1 and after["loaded"] - before["loaded"] == 1
+    for out in (first, second):
+        assert jax.tree_util.tree_structure(out) == jax.tree_util.tree_structure(expected)
+        for a, b in zip(jax.tree_util.tree_leaves(out), jax.tree_util.tree_leaves(expected), strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-15)
+    cubed = program(_Scaled(s.x, 3), w)
+    assert programs.stats()["compiled"] - after["compiled"] == 1
+    np.testing.assert_allclose(cubed[0]["sum"], np.sum(w * s.x**3), rtol=1e-15)
+    traced = jax.jit(lambda x: program(_Scaled(x, 2), w)[0]["sum"])(s.x)
+    np.testing.assert_allclose(traced, expected[0]["sum"], rtol=1e-15)
+    assert len(program.executables) == 2 and len(list((tmp_path / "programs").iterdir())) == 2

@@ -43,6 +43,7 @@ from ..kinematics.constraints import base_frame, driver_values
 from ..kinematics.measure import check_times, check_vectors, measured_coordinates, require_x64, stack_points
 from ..kinematics.solve import resolve_method
 from ..model import Model, Topology
+from ..programs import Program
 from ..signal.spline import bspline_basis, fit_spline
 from .parameters import KINDS, Bounds, Parameters
 from .projection import frame_kinematics
@@ -529,20 +530,30 @@ def objective(problem: FitProblem, params: Parameters):
     return sum(terms.values()), (terms, worst)
 
 
-@jax.jit
-def objective_terms(problem: FitProblem, params: Parameters) -> tuple[jax.Array, dict[str, jax.Array]]:
-    """``(J, terms)`` of `objective`, jitted."""
+def _terms(problem: FitProblem, params: Parameters) -> tuple[jax.Array, dict[str, jax.Array]]:
     value, (terms, _) = objective(problem, params)
     return value, terms
 
 
-#: ``((J, (terms, max_r |Φ_r|/s_r)), ∂J/∂p)`` of `objective`, one jitted call.
-objective_and_gradient = jax.jit(jax.value_and_grad(objective, argnums=1, has_aux=True))
+def _value_and_gradient(problem: FitProblem, params: Parameters):
+    return jax.value_and_grad(objective, argnums=1, has_aux=True)(problem, params)
 
 
-@jax.jit
-def _evaluate(problem: FitProblem, params: Parameters):
+def _per_frame(problem: FitProblem, params: Parameters):
     return _trials(problem, *_apply(problem, params), params)
+
+
+# Compiled once per problem structure and kept in the program cache (`gaitjax.programs.Program`):
+# a later process, another subject or another trial of the same shapes neither traces nor
+# compiles them again.
+
+#: ``(J, terms)`` of `objective`, one compiled call.
+objective_terms = Program("objective_terms", _terms)
+
+#: ``((J, (terms, max_r |Φ_r|/s_r)), ∂J/∂p)`` of `objective`, one compiled call.
+objective_and_gradient = Program("objective_and_gradient", _value_and_gradient)
+
+_evaluate = Program("fit_evaluate", _per_frame)
 
 
 def _trials(problem: FitProblem, model: Model, inertia, params: Parameters):
