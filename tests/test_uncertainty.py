@@ -247,8 +247,7 @@ def test_cli_uncertainty(tmp_path):
 
 @pytest.mark.slow
 def test_walking_without_noise_is_the_run():
-    """The 33-body walking trial with every source off: each Monte Carlo sample, and the
-    linearized program's own moments, are the run's."""
+    """The 33-body walking trial with every source off: each Monte Carlo sample is the run."""
     from gaitjax.examples import walking_example
 
     result = walking_example().analyze()
