@@ -1,6 +1,8 @@
 """SCoRE (Ehrig et al. 2006): the functional hip centre of synthetic motion about a known centre —
 a pelvis cluster moving freely and a thigh cluster turning about a point fixed in the pelvis."""
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -23,13 +25,18 @@ PELVIS = np.array([[0.02, 0.03, 0.128], [0.02, 0.03, -0.128], [-0.16, 0.04, 0.0]
 THIGH = np.array([[0.05, -0.15, 0.12], [0.09, -0.25, 0.08], [0.02, -0.32, 0.14]])  # on the thigh, near the hip
 
 
+def _rotations(angles):
+    """``R_z(α) R_x(β) R_y(γ)`` of each row of `angles` `(T, 3)`, one vmapped call."""
+    return np.asarray(jax.vmap(lambda a: cardan_matrix(a, (2, 0, 1)))(jnp.asarray(angles)))
+
+
 def _motion(flexion, adduction, rotation, T=200, seed=0):
     """Markers `(T, 3, 3)` of both clusters: the pelvis walking and swaying, the thigh turning by
     the given amplitudes (rad) about ``CENTRE`` in the pelvis."""
     rng = np.random.default_rng(seed)
     s = np.linspace(0.0, 2.0, T)
     sway = np.stack([0.05 * np.sin(2 * np.pi * s + p) for p in rng.uniform(0, 2 * np.pi, 3)], axis=1)
-    P = np.stack([np.asarray(cardan_matrix(a, (2, 0, 1))) for a in sway])
+    P = _rotations(sway)
     d = np.stack([1.2 * s, 0.9 + 0.02 * np.sin(4 * np.pi * s), 0.01 * s], axis=1)
     joint = np.stack(
         [
@@ -39,7 +46,7 @@ def _motion(flexion, adduction, rotation, T=200, seed=0):
         ],
         axis=1,
     )
-    J = np.stack([np.asarray(cardan_matrix(a, (2, 0, 1))) for a in joint])
+    J = _rotations(joint)
     pelvis = np.einsum("tij,mj->tmi", P, PELVIS) + d[:, None]
     thigh_local = CENTRE + np.einsum("tij,mj->tmi", J, THIGH - CENTRE)  # in the pelvis
     thigh = np.einsum("tij,tmj->tmi", P, thigh_local) + d[:, None]
