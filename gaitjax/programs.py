@@ -363,34 +363,18 @@ class FrameProgram:
 
         args = [jax.ShapeDtypeStruct(s, d) for s, d in signature[0]]
         args += [jax.ShapeDtypeStruct((size, *s), d) for s, d in signature[1]]
-        description = json.dumps(
-            [
-                self.name,
-                _qualname(self.fn),
-                size,
-                _treedef(c_tree),
-                _treedef(f_tree),
-                [[list(s), d] for group in signature for s, d in group],
-                _stable(tuple(sorted(options.items()))),
-                _source_digest(getattr(self.fn, "__module__", None) or ""),
-                _environment(),
-            ]
-        )
-        digest = hashlib.sha256(description.encode()).hexdigest()
-        root = cache_dir()
-        path = None if root is None else root / "programs" / f"{self.name}-{digest[:32]}.bin"
-        if path is not None and path.exists():
-            loaded = _load(path, len(args))
-            if loaded is not None:
-                _count("loaded")
-                _touch(path)
-                return loaded
-        _from_jax_cache.seen = False
-        compiled = jax.jit(chunk_fn).lower(*args).compile()
-        _count("compiled")
-        if path is not None and not _from_jax_cache.seen:
-            _store(path, compiled, len(args))
-        return compiled
+        description = [
+            self.name,
+            _qualname(self.fn),
+            size,
+            _treedef(c_tree),
+            _treedef(f_tree),
+            [[list(s), d] for group in signature for s, d in group],
+            _stable(tuple(sorted(options.items()))),
+            _source_digest(getattr(self.fn, "__module__", None) or ""),
+            _environment(),
+        ]
+        return _executable(self.name, description, len(args), lambda: (jax.jit(chunk_fn).lower(*args), None))
 
     @classmethod
     def named(cls, name: str) -> FrameProgram:
@@ -444,32 +428,45 @@ class Program:
             out, traced["tree"] = jax.tree_util.tree_flatten(self.fn(*jax.tree_util.tree_unflatten(tree, leaves)))
             return out
 
-        root = cache_dir()
-        path = None
-        if root is not None:
-            description = json.dumps(
-                [
-                    self.name,
-                    _qualname(self.fn),
-                    _treedef(tree),
-                    [[list(s), d] for s, d in signature],
-                    _source_digest(self.fn.__module__),
-                    _environment(),
-                ]
-            )
-            path = root / "programs" / f"{self.name}-{hashlib.sha256(description.encode()).hexdigest()[:32]}.bin"
-            if path.exists():
-                loaded = _load(path, len(signature), out_tree=True)
-                if loaded is not None:
-                    _count("loaded")
-                    _touch(path)
-                    return loaded
-        _from_jax_cache.seen = False
-        compiled = jax.jit(flat_fn).lower(*[jax.ShapeDtypeStruct(s, d) for s, d in signature]).compile()
-        _count("compiled")
-        if path is not None and not _from_jax_cache.seen:
-            _store(path, compiled, len(signature), traced["tree"])
-        return compiled, traced["tree"]
+        description = [
+            self.name,
+            _qualname(self.fn),
+            _treedef(tree),
+            [[list(s), d] for s, d in signature],
+            _source_digest(self.fn.__module__),
+            _environment(),
+        ]
+
+        def lower():
+            lowered = jax.jit(flat_fn).lower(*[jax.ShapeDtypeStruct(s, d) for s, d in signature])
+            return lowered, traced["tree"]
+
+        return _executable(self.name, description, len(signature), lower, out_tree=True)
+
+
+def _executable(name: str, description: list, n_in: int, lower: Callable, out_tree: bool = False):
+    """The executable that `description` (JSON-able: everything it depends on) names: loaded from
+    the cache where stored, else compiled from ``lower()`` (a `jax.stages.Lowered` and its output
+    treedef, or ``None``) and stored. **Returns:** the executable, with its output treedef if
+    `out_tree`."""
+    root = cache_dir()
+    path = None
+    if root is not None:
+        digest = hashlib.sha256(json.dumps(description).encode()).hexdigest()
+        path = root / "programs" / f"{name}-{digest[:32]}.bin"
+        if path.exists():
+            loaded = _load(path, n_in, out_tree)
+            if loaded is not None:
+                _count("loaded")
+                _touch(path)
+                return loaded
+    _from_jax_cache.seen = False
+    lowered, tree = lower()
+    compiled = lowered.compile()
+    _count("compiled")
+    if path is not None and not _from_jax_cache.seen:
+        _store(path, compiled, n_in, tree)
+    return (compiled, tree) if out_tree else compiled
 
 
 #: Whether this thread's last compile was served by JAX's own persistent cache (when a user has
