@@ -72,7 +72,7 @@ def _tangent_frame(consts, frame, *, method: str, tol: float, max_iter: int):
     def segments(z):
         moment, mass, com = z[: 3 * L].reshape(L, 3), z[3 * L : 3 * L + B], z[3 * L + B :].reshape(B, 3)
         scaled = BodyInertia(mass, com, inertia.inertia * jnp.where(inertia.mass > 0, mass / safe, 1.0)[:, None, None])
-        frame_loads = type(loads)(loads.force, loads.point, moment, loads.names, loads.bodies, loads.local)
+        frame_loads = replace(loads, moment=moment)
         return _outputs(dynamics_frame(model, scaled, frame_loads, gravity, q, qd, qdd, method=method))
 
     z = jnp.concatenate([loads.moment.ravel(), inertia.mass, inertia.com.ravel()])
@@ -120,11 +120,14 @@ def _directions(result, noise: NoiseModel, rng, k: int):
         for a in range(3):
             d = np.zeros(X.shape)
             d[:, j, a] = moving[j, a]
-            dirs.append(d), scale.append(noise.hip_centre_sd.get(methods[p], 0.0)), source.append("hip_centre")
+            dirs.append(d)
+            scale.append(noise.hip_centre_sd.get(methods[p], 0.0))
+            source.append("hip_centre")
     fs = 1.0 / float(np.median(np.diff(t)))
     white = rng.standard_normal((k, *X.shape)) * moving
     dirs.extend(butterworth_lowpass(white, fs, result.cutoff, axis=1))
-    scale.extend([noise.marker_noise(result.residual) / np.sqrt(k)] * k), source.extend(["markers"] * k)
+    scale.extend([noise.marker_noise(result.residual) / np.sqrt(k)] * k)
+    source.extend(["markers"] * k)
     return np.array(dirs), np.array(scale), source
 
 
@@ -153,7 +156,8 @@ def linearized(
     def coordinates(p):
         return measured_coordinates(topo, p, jnp.asarray(t), jnp.asarray(V), given)[0].reshape(T, n)
 
-    dx = np.stack([np.asarray(jax.jvp(coordinates, (jnp.asarray(P),), (jnp.asarray(d),))[1]) for d in dirs], axis=1)
+    tangent = jax.vmap(lambda d: jax.jvp(coordinates, (jnp.asarray(P),), (d,))[1])  # every direction at once
+    dx = np.moveaxis(np.asarray(tangent(jnp.asarray(dirs))), 0, 1)  # (T, D, n)
     _, dxd, dxdd = interpolate(t, dx.reshape(T, -1))
     dxd, dxdd = dxd.reshape(dx.shape), dxdd.reshape(dx.shape)
     loads = replace(ground_loads(topo, result.ground), names=())
