@@ -404,7 +404,7 @@ def _batch(args: argparse.Namespace) -> int:
             from distributed import Client
 
             client = Client(args.scheduler)
-        cohort = batch.run(manifest, args.out, client=client, progress=not args.no_progress)
+        cohort = batch.run(manifest, args.out, client=client, progress=not args.no_progress, plots=args.plots)
     except (ImportError, ValueError, OSError) as e:
         print(f"gaitjax batch: {e}", file=sys.stderr)
         return 2
@@ -562,7 +562,7 @@ def main(argv: list[str] | None = None) -> int:
     fit.set_defaults(run=_fit)
     batch = commands.add_parser(
         "batch",
-        help="a cohort: every trial of a manifest, tables and plots per trial and for the cohort",
+        help="a cohort: every trial of a manifest, tables per trial, tables and plots for the cohort",
         epilog=epilog,
     )
     batch.add_argument("manifest", help="TOML manifest of subjects and trials (see gaitjax.batch.manifest)")
@@ -570,6 +570,9 @@ def main(argv: list[str] | None = None) -> int:
     where_to = batch.add_mutually_exclusive_group()
     where_to.add_argument("--workers", type=int, help="run on a local Dask cluster of this many processes")
     where_to.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask scheduler (tcp://host:8786)")
+    batch.add_argument(
+        "--plots", action="store_true", help="each trial's plots too, as analyze draws them (triple the time)"
+    )
     batch.add_argument("--no-progress", action="store_true", help="no progress bar")
     batch.add_argument("--program-cache", metavar="DIR|off", help="as for analyze")
     batch.set_defaults(run=_batch)

@@ -208,8 +208,10 @@ def write_outputs(
     trial: str | None = None,
     extra: Callable[[Path], dict[str, str]] | None = None,
     progress: Callable[[str], object] | None = None,
+    plots: bool = True,
 ) -> list[str]:
-    """Write every table, `summary.json` and the plots of `result` into directory `out`, whole:
+    """Write every table, `summary.json` and (unless `plots` is false) the plots of `result`
+    into directory `out`, whole:
     into a temporary folder beside it, which then replaces `out` (`gaitjax.io.replaced_folder`;
     a previous run's files do not stay, and a failure leaves `out` as it was).
 
@@ -224,7 +226,7 @@ def write_outputs(
     **Returns:** the paths written."""
     final = check_output(out, "the output folder")
     with _older_objects_frozen(), replaced_folder(final) as tmp:
-        paths = _write_outputs(result, tmp, truth, fit, subject, trial, progress or (lambda stage: None))
+        paths = _write_outputs(result, tmp, truth, fit, subject, trial, progress or (lambda stage: None), plots)
         for name, text in (extra(tmp) if extra is not None else {}).items():
             (tmp / name).write_text(text, encoding="utf-8")
             paths.append(str(tmp / name))
@@ -247,7 +249,9 @@ def _older_objects_frozen():
         gc.unfreeze()
 
 
-def _write_outputs(result: Result, out, truth, fit, subject: str, trial: str | None, progress) -> list[str]:
+def _write_outputs(
+    result: Result, out, truth, fit, subject: str, trial: str | None, progress, plots: bool
+) -> list[str]:
     paths: list[str] = []
 
     def path(name: str) -> str:
@@ -310,17 +314,20 @@ def _write_outputs(result: Result, out, truth, fit, subject: str, trial: str | N
     _write_events(path("events.csv"), cycles)
     trial = trial or Path(str(result.subject.get("markers") or "trial")).stem
     write_cycles(path("cycles.csv"), cycles, subject, trial)
+    if "fitted" in result.dynamics:
+        write_csv(path("moments_fitted.csv"), _moments_table(result, "fitted"))
+        write_csv(path("kinematics_fitted.csv"), _kinematics_table(result, "fitted"))
+    if fit is not None:
+        write_json_summary(path("fit.json"), fit.summary())
+    if not plots:
+        return paths
     progress("write_plots")
     plot_cycles(cycles, path("cycles.png"), bands=_cycle_bands(result, cycles))
     _plot_moments(result, path("moments.png"), truth)
     _plot_residuals(result, path("residuals.png"))
     _plot_cutoff(result, path("cutoff.png"))
     _plot_constraints(result, path("constraints.png"))
-    if "fitted" in result.dynamics:
-        write_csv(path("moments_fitted.csv"), _moments_table(result, "fitted"))
-        write_csv(path("kinematics_fitted.csv"), _kinematics_table(result, "fitted"))
     if fit is not None:
-        write_json_summary(path("fit.json"), fit.summary())
         _plot_fit(fit, path("fit.png"), result)
     return paths
 

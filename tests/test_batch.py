@@ -218,7 +218,7 @@ def test_each_trial_gets_the_files_of_analyze_and_the_broken_one_is_reported(seq
     )
     trial = sequential.out / "S01" / "walk1"
     written = sorted(p.name for p in trial.iterdir() if p.name != "status.json")
-    assert sorted(p.name for p in tmp_path.iterdir()) == written
+    assert sorted(p.name for p in tmp_path.iterdir() if p.suffix != ".png") == written  # lean: no plots
     np.testing.assert_array_equal(_moments(trial), _moments(tmp_path))
     assert not (sequential.out / "S02" / "broken").exists()  # nothing half-written
     assert np.abs(_moments(sequential.out / "S01" / "noisy") - _moments(trial)).max() > 0  # another trial
@@ -269,6 +269,13 @@ def test_a_rerun_does_only_the_missing_work(sequential, study):
     back = batch.run(study / "study.toml", sequential.out, progress=False)  # as the later tests expect it
     assert back.skipped == ("S01/walk1",)  # the noisy trial's file is as before, but not as its last run
     assert json.loads((sequential.out / "S03" / "bmc" / "summary.json").read_text())["subject"]["mass_kg"] == 70.0
+    # Plots asked for: the trials drawn without them run again, and stay complete for a lean run.
+    drawn = batch.run(study / "study.toml", sequential.out, progress=False, plots=True)
+    assert drawn.skipped == () and [r["status"] for r in drawn.rows] == ["ok", "ok", "failed", "ok"]
+    for name in ("moments.png", "cycles.png", "residuals.png", "cutoff.png", "constraints.png"):
+        assert (sequential.out / "S01" / "walk1" / name).stat().st_size > 0
+    lean = batch.run(study / "study.toml", sequential.out, progress=False)
+    assert lean.skipped == ("S01/walk1", "S01/noisy", "S03/bmc")
 
 
 @pytest.mark.slow

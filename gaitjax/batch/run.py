@@ -2,15 +2,17 @@
 the other in this process or spread over the workers of a Dask cluster, then the cohort's
 tables and plots.
 
-Each trial's outputs go to ``OUT/<subject>/<trial>/`` exactly as ``gaitjax analyze`` writes
-them: into a temporary folder first, renamed when whole, so a folder that exists is complete,
+Each trial's outputs go to ``OUT/<subject>/<trial>/`` as ``gaitjax analyze`` writes them
+(every table and ``summary.json``; its plots only with ``plots=True``, which triple a trial's
+time): into a temporary folder first, renamed when whole, so a folder that exists is complete,
 and a rerun skips it while its inputs are those its ``status.json`` records (`input_digest`:
-the files' contents, the subject, the options, gaitjax's version). A trial that fails is
-recorded with its error (in ``OUT/cohort/summary.csv``) and the others go on. On Dask every
-worker is a process that loads or compiles each program once and reuses it for all the trials
-it gets (the on-disk program cache is shared); a trial whose worker dies is retried once on
-another (`local_client` sets the scheduler's ``distributed.scheduler.allowed-failures`` to 1;
-set it so on a scheduler of your own), and a trial lost twice is recorded as failed.
+the files' contents, the subject, the options, gaitjax's version; and its plots, when they are
+asked for). A trial that fails is recorded with its error (in ``OUT/cohort/summary.csv``) and
+the others go on. On Dask every worker is a process that loads or compiles each program once
+and reuses it for all the trials it gets (the on-disk program cache is shared); a trial whose
+worker dies is retried once on another (`local_client` sets the scheduler's
+``distributed.scheduler.allowed-failures`` to 1; set it so on a scheduler of your own), and a
+trial lost twice is recorded as failed.
 """
 
 from __future__ import annotations
@@ -56,26 +58,29 @@ class Cohort:
         return tuple(r for r in self.rows if r["status"] == "flagged")
 
 
-def run(manifest, out, *, client=None, progress: bool = True) -> Cohort:
+def run(manifest, out, *, client=None, progress: bool = True, plots: bool = False) -> Cohort:
     """Analyse every trial of `manifest` (a `Manifest` or a path) into `out`; with a Dask
-    `client` (``distributed.Client``) on its workers, else here, one after the other.
+    `client` (``distributed.Client``) on its workers, else here, one after the other; `plots`:
+    each trial's plots too (the cohort's plots are always drawn).
     **Returns:** the `Cohort` (also written: ``out/cohort/summary.csv``, ``cycles.csv``, plots)."""
     manifest = manifest if isinstance(manifest, Manifest) else load_manifest(manifest)
     out = check_output_folder(out, what="the cohort's output folder")
     out.mkdir(exist_ok=True)
-    done = {spec.name: _finished(out, spec) for spec in manifest.trials}
+    done = {spec.name: _finished(out, spec, plots) for spec in manifest.trials}
     todo = [spec for spec in manifest.trials if done[spec.name] is None]
     bar = _Progress(len(manifest.trials), len(manifest.trials) - len(todo), enabled=progress)
     rows = {name: row for name, row in done.items() if row is not None}
     if client is None:
         for spec in todo:
-            rows[spec.name] = analyze_spec(spec, str(out))
+            rows[spec.name] = analyze_spec(spec, str(out), plots=plots)
             bar.update(rows[spec.name])
     else:
         from distributed import as_completed
 
         futures = {
-            client.submit(analyze_spec, spec, str(out), key=f"gaitjax-{spec.name}-{time.time_ns()}", pure=False): spec
+            client.submit(
+                analyze_spec, spec, str(out), plots=plots, key=f"gaitjax-{spec.name}-{time.time_ns()}", pure=False
+            ): spec
             for spec in todo
         }
         for future in as_completed(futures):
@@ -122,9 +127,10 @@ def local_client(workers: int):
     return Client(cluster)
 
 
-def analyze_spec(spec: TrialSpec, out: str) -> dict:
-    """One trial, as ``gaitjax analyze`` runs it, into ``out/<subject>/<trial>/``; its summary
-    row (status ``failed`` with the error message instead of raising)."""
+def analyze_spec(spec: TrialSpec, out: str, *, plots: bool = False) -> dict:
+    """One trial, as ``gaitjax analyze`` runs it, into ``out/<subject>/<trial>/`` (its plots
+    only if `plots`); its summary row (status ``failed`` with the error message instead of
+    raising)."""
     final = Path(out) / spec.subject / spec.trial
     _remove_partial(out, spec)  # left by a worker that died on this trial
     start = time.perf_counter()
@@ -140,9 +146,10 @@ def analyze_spec(spec: TrialSpec, out: str) -> dict:
             row.update(
                 _row(spec, summary.get("status", "ok"), "", summary, seconds=time.perf_counter() - start, inputs=inputs)
             )
+            row["plots"] = plots
             return {STATUS_FILE: json.dumps(row, indent=1)}
 
-        write_outputs(result, final, subject=spec.subject, trial=spec.trial, extra=status)
+        write_outputs(result, final, subject=spec.subject, trial=spec.trial, extra=status, plots=plots)
         return row
     except (ValueError, KeyError, RuntimeError, OSError) as e:  # gaitjax's input errors, files
         return _row(spec, "failed", f"{type(e).__name__}: {e}", seconds=time.perf_counter() - start)
@@ -226,15 +233,17 @@ def _analyze(spec: TrialSpec):
     return moment_uncertainty(result, spec.uncertainty, samples=spec.samples)
 
 
-def _finished(out: Path, spec: TrialSpec) -> dict | None:
+def _finished(out: Path, spec: TrialSpec, plots: bool) -> dict | None:
     """The row of a trial whose outputs are complete from an earlier run on the same inputs
-    (`input_digest`), else ``None``."""
+    (`input_digest`), with its plots if `plots`, else ``None``."""
     status = out / spec.subject / spec.trial / STATUS_FILE
     try:
         row = json.loads(status.read_text())
     except (OSError, ValueError):
         return None
-    return row if row.get("status") in ("ok", "flagged") and row.get("inputs") == input_digest(spec) else None
+    if row.get("status") not in ("ok", "flagged") or (plots and not row.get("plots")):
+        return None
+    return row if row.get("inputs") == input_digest(spec) else None
 
 
 def _row(
