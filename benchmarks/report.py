@@ -92,7 +92,9 @@ def headline(res: dict) -> str:
         parts.append("per frame {:.0f} / {:.0f} / {:.0f} µs".format(*us))
     co = res.get("cohort", {})
     if co.get("status") == "ok":
-        parts.append(f"cohort {co['trials_per_minute']['batch_2_workers']:.0f} trials/min on 2 workers")
+        per = co["trials_per_minute"]
+        peer = f" (OpenSim two at a time {per['opensim_two_at_a_time']:.0f})" if "opensim_two_at_a_time" in per else ""
+        parts.append(f"cohort {per['batch_2_workers']:.0f} trials/min on 2 workers{peer}")
     return "- " + "; ".join(parts)
 
 
@@ -236,27 +238,36 @@ def markdown(res: dict, previous: str = "") -> str:
     lines += ["", "## A cohort", ""]
     if co.get("status") == "ok":
         per = co["trials_per_minute"]
+        peer = per.get("opensim_two_at_a_time")
+        hows = [
+            ("one `gaitjax analyze` process per trial (every table and plot)", "sequential_processes"),
+            ("`gaitjax batch`, one process", "batch"),
+            ("`gaitjax batch --workers 1`", "batch_1_worker"),
+            ("`gaitjax batch --workers 2`", "batch_2_workers"),
+            ("`gaitjax batch --workers 2 --plots`", "batch_2_workers_plots"),
+        ]
+        if peer:
+            hows += [
+                ("OpenSim IK + ID, a process per trial, one at a time", "opensim_processes"),
+                ("OpenSim IK + ID, a process per trial, two at a time", "opensim_two_at_a_time"),
+            ]
         lines += [
             f"{co['trials']} copies of the walking trial (151 frames, each with its own noise; {co['ok']} analysed "
-            "by batch), every table and plot written, program cache warm:",
+            "by batch), every table written (and the plots where the row says so), program cache warm; "
+            "the peer in the same run:",
             "",
-            "| how | wall s | trials per minute | ÷ processes |",
+            "| how | wall s | trials per minute | ÷ OpenSim two at a time |",
             "|---|---:|---:|---:|",
-            f"| one `gaitjax analyze` process per trial (median {co['per_process_s']['median']:.2f} s each) | "
-            f"{co['sequential_processes_s']:.1f} | {per['sequential_processes']:.0f} | 1.0× |",
             *(
-                f"| {how} | {co[key + '_s']:.1f} | {per[key]:.0f} | {per[key] / per['sequential_processes']:.1f}× |"
-                for how, key in (
-                    ("`gaitjax batch`, one process", "batch"),
-                    ("`gaitjax batch --workers 1`", "batch_1_worker"),
-                    ("`gaitjax batch --workers 2`", "batch_2_workers"),
-                )
+                f"| {how} | {co[key + '_s']:.1f} | {per[key]:.0f} | " + (f"{per[key] / peer:.2f}× |" if peer else "– |")
+                for how, key in hows
+                if key + "_s" in co
             ),
             "",
             f"Inside a worker a trial takes {co['in_worker_s']['median']:.2f} s (median; reading, analysis, "
-            "tables and plots); the rest of a batch's wall time is starting the cluster and its workers "
-            "(importing JAX, loading the programs) and the cohort's own tables and plots. The cost per trial "
-            "as the cohort grows (`--workers 2`, the first n trials):",
+            f"tables), {co['in_worker_plots_s']['median']:.2f} s with its plots; the rest of a batch's wall time is "
+            "starting the cluster and its workers (importing JAX, loading the programs) and the cohort's own tables "
+            "and plots. The cost per trial as the cohort grows (`--workers 2`, the first n trials):",
             "",
             "| trials | wall s | s per trial | trials per minute | s per trial inside a worker |",
             "|---:|---:|---:|---:|---:|",

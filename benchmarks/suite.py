@@ -197,7 +197,7 @@ def run(
     results["startup"] = run_child("startup", timeout=1800)
     say("  " + startup_line(results["startup"]))
     say("a cohort of 24 walking trials: analyze processes, batch, batch on 1 and 2 Dask workers ...")
-    results["cohort"] = run_child("cohort", timeout=3600)
+    results["cohort"] = run_child("cohort", timeout=3600, osim=osim)
     say(f"  {results['cohort']['status']}")
     say("where a consistency frame goes ...")
     results["frame_profile"] = run_child("frame-profile")

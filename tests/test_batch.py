@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from gaitjax import batch
+from gaitjax.batch.cohort import read_cycles
 from gaitjax.cli import main
 from gaitjax.io import read_trc, write_csv
 
@@ -239,6 +240,15 @@ def test_each_trial_gets_the_files_of_analyze_and_the_broken_one_is_reported(seq
         for s, t in (("S01", "walk1"), ("S01", "noisy"), ("S03", "bmc"))
     )
     assert len(cycles) - 1 == per_trial and {r[1] for r in cycles[1:]} == {"walk1", "noisy", "bmc"}
+    # The cohort's strides are those of its trials' own cycles.csv, read back as numbers.
+    joined = read_cycles([sequential.out / "S01" / "walk1", sequential.out / "S03" / "bmc"])
+    for key, curves in joined.curves.items():
+        own = [
+            [float(r[6]) for r in cycles[1:] if (r[1], r[2], r[5], r[3]) == (trial, key[0], key[1], str(stride))]
+            for trial in ("walk1", "bmc")
+            for stride in range(1, 10)
+        ]
+        np.testing.assert_array_equal(curves, [c for c in own if c])
     for png in ("cycles.png", "S01_cycles.png", "S03_cycles.png"):
         assert (cohort / png).stat().st_size > 0
 

@@ -48,20 +48,19 @@ def _write_cohort(folder: Path, out: Path, rows) -> None:
         writer.writerows(rows)
     trials = [Path(out) / r["subject"] / r["trial"] for r in rows if r["status"] == "ok"]
     with open(folder / "cycles.csv", "w", newline="", encoding="utf-8") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(("subject", "trial", "side", "stride", "percent", "variable", "value"))
-        for trial in trials:
+        csv.writer(fh).writerow(("subject", "trial", "side", "stride", "percent", "variable", "value"))
+        for trial in trials:  # the rows as the trial wrote them, below its header
             with open(trial / "cycles.csv", newline="", encoding="utf-8") as src:
-                writer.writerows(list(csv.reader(src))[1:])
+                src.readline()
+                fh.write(src.read())
+    strides = {trial: _trial_strides(trial) for trial in trials}  # each trial's files read once
     by_subject = defaultdict(list)
     for trial in trials:
-        by_subject[trial.parent.name].append(trial)
-    for subject, folders in by_subject.items():
-        plot_cycles(
-            read_cycles(folders), str(folder / f"{subject}_cycles.png"), title=f"{subject}: {len(folders)} trial(s)"
-        )
+        by_subject[trial.parent.name].append(strides[trial])
+    for subject, each in by_subject.items():
+        plot_cycles(_joined(each), str(folder / f"{subject}_cycles.png"), title=f"{subject}: {len(each)} trial(s)")
     plot_cycles(
-        read_cycles(trials),
+        _joined(strides.values()),
         str(folder / "cycles.png"),
         title=f"cohort: {len(by_subject)} subject(s), {len(trials)} trial(s)",
     )
@@ -70,21 +69,40 @@ def _write_cohort(folder: Path, out: Path, rows) -> None:
 def read_cycles(trials) -> GaitCycles:
     """The strides of the trials' output folders (their ``cycles.csv`` and the stance % of their
     ``summary.json``) as one `GaitCycles`, each stride normalized to [0, 1] s."""
-    curves: dict[tuple[str, str], list[np.ndarray]] = defaultdict(list)
-    strides = []
-    for trial in trials:
-        series: dict[tuple[str, str, int], np.ndarray] = {}
-        with open(Path(trial) / "cycles.csv", newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))[1:]
+    return _joined([_trial_strides(Path(trial)) for trial in trials])
+
+
+def _trial_strides(trial: Path) -> tuple[dict[tuple[str, str], list[np.ndarray]], list[Stride]]:
+    """One trial's curves, ``(side, variable)`` → its strides' `(101,)` curves in stride order,
+    and its strides (normalized to [0, 1] s, toe off from the stance % of ``summary.json``)."""
+    series: dict[tuple[str, str, int], np.ndarray] = {}
+    with open(trial / "cycles.csv", newline="", encoding="utf-8") as fh:
+        rows = csv.reader(fh)
+        next(rows)
         for _, _, side, stride, percent, variable, value in rows:
             key = (side, variable, int(stride))
-            series.setdefault(key, np.full(len(PERCENT), np.nan))[int(float(percent))] = float(value)
-        for (side, variable, _), curve in sorted(series.items()):
-            curves[(side, variable)].append(curve)
-        gait = json.loads((Path(trial) / "summary.json").read_text()).get("gait_cycle", {})
-        for side, info in gait.items():
-            for number, stance in enumerate(info["stance_percent"], start=1):
-                toe_off = stance / 100 if stance is not None and np.isfinite(stance) else None
-                strides.append(Stride(side, number, 0.0, 1.0, toe_off))
+            if key not in series:
+                series[key] = np.full(len(PERCENT), np.nan)
+            series[key][int(float(percent))] = float(value)
+    curves: dict[tuple[str, str], list[np.ndarray]] = defaultdict(list)
+    for (side, variable, _), curve in sorted(series.items()):
+        curves[(side, variable)].append(curve)
+    strides = []
+    gait = json.loads((trial / "summary.json").read_text()).get("gait_cycle", {})
+    for side, info in gait.items():
+        for number, stance in enumerate(info["stance_percent"], start=1):
+            toe_off = stance / 100 if stance is not None and np.isfinite(stance) else None
+            strides.append(Stride(side, number, 0.0, 1.0, toe_off))
+    return curves, strides
+
+
+def _joined(trials) -> GaitCycles:
+    """The `_trial_strides` of several trials as one `GaitCycles`."""
+    curves: dict[tuple[str, str], list[np.ndarray]] = defaultdict(list)
+    strides = []
+    for each, their_strides in trials:
+        for key, trial_curves in each.items():
+            curves[key].extend(trial_curves)
+        strides.extend(their_strides)
     units = {v: next(u for suffix, u in _UNITS.items() if v.endswith(suffix)) for _, v in curves}
     return GaitCycles([], strides, {k: np.stack(v) for k, v in curves.items()}, units)
