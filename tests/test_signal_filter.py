@@ -16,9 +16,11 @@ from gaitjax.signal.filter import (
     butterworth_lowpass_jax,
     butterworth_sos,
     design_cutoff,
+    lowpass_residuals,
     min_samples,
     residual_rms,
 )
+from gaitjax.signal.whiteness import whiteness_cutoff
 
 FILTERS = [butterworth_lowpass, butterworth_lowpass_jax]
 
@@ -120,6 +122,33 @@ def test_residual_bank_is_the_filter_at_each_cutoff(pad):
     got = residual_rms(x, 100.0, cutoffs, pad=pad)
     expected = [np.sqrt(np.mean((x - butterworth_lowpass(x, 100.0, fc, pad=pad)) ** 2, axis=0)) for fc in cutoffs]
     np.testing.assert_allclose(got, np.stack(expected), rtol=1e-12, atol=1e-14)
+
+
+def test_residuals_in_banks_are_scipys_filter_at_each_cutoff_and_give_the_whiteness_statistic():
+    # Long enough, with enough channels, that the cut-offs run in several banks.
+    scipy_signal = pytest.importorskip("scipy.signal")
+    fs, x = 100.0, np.random.default_rng(5).normal(size=(900, 200)).cumsum(axis=0)
+    cutoffs = np.array([1.5, 4.0, 6.0, 9.0, 15.0])
+    banks, residuals = 0, []
+    for k, r in lowpass_residuals(x, fs, cutoffs):
+        assert k == len(residuals)
+        banks += 1
+        residuals.extend(r)
+    assert banks > 1 and len(residuals) == len(cutoffs)
+    for fc, r in zip(cutoffs, residuals, strict=True):
+        fd = design_cutoff(fs, fc)
+        sos = scipy_signal.butter(2, fd, fs=fs, output="sos")
+        expected = x - scipy_signal.sosfiltfilt(
+            sos, x, axis=0, padtype="odd", padlen=min(int(np.ceil(3 * fs / fd)), 899)
+        )
+        np.testing.assert_allclose(r, expected, rtol=0, atol=1e-12 * np.abs(x).max())
+    # The whiteness statistic written out from SciPy's residuals, lag by lag (Σ_j ρ_j², mean over channels).
+    statistic = []
+    for r in residuals:
+        r = r - r.mean(axis=0)
+        rho = [np.sum(r[j:] * r[:-j], axis=0) / np.sum(r**2, axis=0) for j in range(1, 11)]
+        statistic.append(np.mean(np.sum(np.square(rho), axis=0)))
+    np.testing.assert_allclose(whiteness_cutoff(x, fs, fc_grid=cutoffs, lags=10).statistic, statistic, rtol=1e-9)
 
 
 def test_importing_gaitjax_does_not_import_scipy_signal():

@@ -110,11 +110,13 @@ def local_client(workers: int):
     # Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which turns off glibc's
     # adaptive thresholds: every large buffer is mapped afresh and its pages faulted in again,
     # and a trial runs 1.3× slower (filter 2×, ID 1.4×). Unset, the workers inherit this
-    # process's environment (a threshold the user set still applies).
+    # process's environment (a threshold the user set still applies). Each worker's sampling
+    # profiler (every 10 ms, for the dashboard there is none of) holds the GIL a trial needs.
     dask.config.set(
         {
             "distributed.scheduler.allowed-failures": 1,
             "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+            "distributed.worker.profile.enabled": False,
         }
     )
     cluster = LocalCluster(

@@ -6,6 +6,7 @@ from .filter import (
     butterworth_lowpass_jax,
     butterworth_sos,
     design_cutoff,
+    lowpass_residuals,
     min_samples,
     residual_rms,
 )
@@ -27,6 +28,7 @@ __all__ = [
     "butterworth_sos",
     "design_cutoff",
     "fill_gaps",
+    "lowpass_residuals",
     "min_samples",
     "resample",
     "residual_rms",

@@ -141,20 +141,40 @@ def residual_rms(
     """
     x = np.asarray(x, dtype=np.float64)
     cutoffs = np.asarray(cutoffs, dtype=np.float64).reshape(-1)
-    plans = [_plan(x.shape, axis, fs, float(fc), order, corrected, pad, padlen) for fc in cutoffs]
-    _check_finite(x, axis, "residual_rms")
     moved = np.moveaxis(x, axis, 0)
     flat = moved.reshape(len(moved), -1)
+    out = np.empty((len(cutoffs), flat.shape[1]))
+    options = dict(order=order, corrected=corrected, pad=pad, padlen=padlen)
+    for start, r in lowpass_residuals(flat, fs, cutoffs, who="residual_rms", **options):
+        out[start : start + len(r)] = np.sqrt(np.mean(r**2, axis=1))
+    return out.reshape((len(cutoffs),) + moved.shape[1:])
+
+
+def lowpass_residuals(
+    x,
+    fs: float,
+    cutoffs,
+    *,
+    order: int = 2,
+    corrected: bool = True,
+    pad: Pad = "odd",
+    padlen: int | None = None,
+    who: str = "lowpass_residuals",
+):
+    """``x − butterworth_lowpass(x, fs, fc)`` of `x` `(T, C)` (time first) for every `fc` in
+    `cutoffs`, run as banks of filters in one pass over time each, a bank of bounded size at a
+    time: yields ``(k, r)``, `r` `(n, T, C)` the residuals of ``cutoffs[k : k + n]``. Same
+    arguments as `butterworth_lowpass`; `who` names the caller in errors."""
+    x = np.asarray(x, dtype=np.float64)
+    cutoffs = np.asarray(cutoffs, dtype=np.float64).reshape(-1)
+    plans = [_plan(x.shape, 0, fs, float(fc), order, corrected, pad, padlen) for fc in cutoffs]
+    _check_finite(x, 0, who)
     sos = np.stack([p[0] for p in plans])
     padlens = np.array([p[1] for p in plans])
     # Cut-offs in banks of bounded size: the forward pass of a bank is kept for the backward one.
-    per_cutoff = (len(flat) + 2 * int(padlens.max())) * flat.shape[1]
-    size = max(1, _BANK_ELEMENTS // per_cutoff)
-    out = np.empty((len(cutoffs), flat.shape[1]))
+    size = max(1, _BANK_ELEMENTS // ((len(x) + 2 * int(padlens.max())) * x.shape[1]))
     for k in range(0, len(cutoffs), size):
-        y = _zero_phase(flat, sos[k : k + size], padlens[k : k + size], pad)
-        out[k : k + size] = np.sqrt(np.mean((flat - y) ** 2, axis=1))
-    return out.reshape((len(cutoffs),) + moved.shape[1:])
+        yield k, x - _zero_phase(x, sos[k : k + size], padlens[k : k + size], pad)
 
 
 def butterworth_sos(order: int, fd: float, fs: float) -> np.ndarray:

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .filter import FilterError, butterworth_lowpass
+from .filter import FilterError, lowpass_residuals
 
 LAGS = 5
 """Lags (samples) of the residual's autocorrelation that the statistic sums."""
@@ -82,7 +82,7 @@ def whiteness_cutoff(
     - `fc_grid`: increasing candidate cut-offs (Hz); default every 0.25 Hz from 2 Hz to fs/4.
     - `lags`: `L`, the autocorrelation lags summed.
     - `channels`: a name per channel, in the C order of the channel axes (default their indices).
-    - `filter_options`: passed on to `butterworth_lowpass` (`order`, `pad`, ...).
+    - `filter_options`: the filter's, as for `butterworth_lowpass` (`order`, `pad`, ...).
 
     **Returns:** a `WhitenessAnalysis`.
     """
@@ -106,14 +106,12 @@ def whiteness_cutoff(
     used = varying(flat)
     if not used.any():
         raise FilterError("every coordinate is constant: there is nothing to choose a cut-off by; give it in Hz.")
-    y = flat[:, used]
     statistic = np.empty(fc_grid.size)
-    for k, fc in enumerate(fc_grid):
-        r = y - butterworth_lowpass(y, fs, float(fc), **filter_options)
-        r = r - r.mean(axis=0)
-        power = np.maximum(np.sum(r**2, axis=0), np.finfo(float).tiny)
-        rho = np.stack([np.sum(r[j:] * r[:-j], axis=0) for j in range(1, lags + 1)]) / power
-        statistic[k] = np.mean(np.sum(rho**2, axis=0))
+    for k, r in lowpass_residuals(flat[:, used], fs, fc_grid, who="whiteness_cutoff", **filter_options):
+        r = r - r.mean(axis=1, keepdims=True)  # (cut-offs, T, C)
+        power = np.maximum(np.sum(r**2, axis=1), np.finfo(float).tiny)
+        rho = np.stack([np.sum(r[:, j:] * r[:, :-j], axis=1) for j in range(1, lags + 1)]) / power
+        statistic[k : k + len(r)] = np.mean(np.sum(rho**2, axis=0), axis=-1)
     best = int(np.argmin(statistic))
     return WhitenessAnalysis(
         cutoff=float(fc_grid[best]),
