@@ -34,6 +34,15 @@ def test_down_to_the_camera_rate_keeps_the_samples_it_lands_on():
     np.testing.assert_allclose(resample(T_PLATE, force, T_CAMERA), force[::10], atol=1e-9)
 
 
+@pytest.mark.parametrize("offset", [0.0, 1e-13, 0.25])  # on the samples, within rounding of them, between them
+def test_resampled_values_are_scipys_not_a_knot_spline(offset):
+    interpolate = pytest.importorskip("scipy.interpolate")
+    x = np.random.default_rng(6).normal(size=(601, 3)).cumsum(axis=0)
+    t = T_CAMERA[:-1] + offset * (T_PLATE[1] - T_PLATE[0])
+    expected = interpolate.CubicSpline(T_PLATE, x, bc_type="not-a-knot")(t)
+    np.testing.assert_allclose(resample(T_PLATE, x, t), expected, rtol=0, atol=1e-11 * np.abs(x).max())
+
+
 def test_time_axis_may_be_any_axis():
     x = np.stack([np.cos(T_CAMERA), T_CAMERA**2])  # (2, 61)
     y = resample(T_CAMERA, x, T_PLATE, axis=1)

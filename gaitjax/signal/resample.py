@@ -2,13 +2,15 @@
 
 The not-a-knot cubic spline through the source samples is evaluated at the new times. Going
 up in rate (markers to the force-plate clock) this interpolates; going down it only picks
-values, so low-pass the signal below the new Nyquist frequency first (`butterworth_lowpass`)
-or its higher frequencies alias.
+values (the samples themselves where the new times land on them), so low-pass the signal
+below the new Nyquist frequency first (`butterworth_lowpass`) or its higher frequencies alias.
 """
 
 import numpy as np
 
 from .spline import evaluate, not_a_knot
+
+_ON_KNOT = 1e-9  # a time within this fraction of a source interval of a sample is that sample
 
 
 class ResampleError(ValueError):
@@ -48,5 +50,11 @@ def resample(t_src, x, t_dst, *, axis: int = 0) -> np.ndarray:
             "clocks share an origin and a unit (s), and trim t_dst to the source span."
         )
     moved = np.moveaxis(x, axis, 0)
+    # At its knots the spline is the samples: a clock that lands on source samples (plates at an
+    # integer multiple of the camera rate) takes them, without solving for the spline.
+    nearest = np.clip(np.searchsorted(t_src, t_dst), 1, t_src.size - 1)
+    nearest -= t_dst - t_src[nearest - 1] < t_src[nearest] - t_dst
+    if np.all(np.abs(t_src[nearest] - t_dst) <= _ON_KNOT * np.min(np.diff(t_src))):
+        return np.moveaxis(moved[nearest], 0, axis)
     values = evaluate(t_src, not_a_knot(t_src, moved), np.clip(t_dst, t_src[0], t_src[-1]))
     return np.moveaxis(values, 0, axis)
