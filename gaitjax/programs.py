@@ -374,7 +374,9 @@ class FrameProgram:
             _source_digest(getattr(self.fn, "__module__", None) or ""),
             _environment(),
         ]
-        return _executable(self.name, description, len(args), lambda: (jax.jit(chunk_fn).lower(*args), None))
+        return _executable(
+            self.name, description, len(args), lambda module: (jax.jit(_named(chunk_fn, module)).lower(*args), None)
+        )
 
     @classmethod
     def named(cls, name: str) -> FrameProgram:
@@ -437,8 +439,8 @@ class Program:
             _environment(),
         ]
 
-        def lower():
-            lowered = jax.jit(flat_fn).lower(*[jax.ShapeDtypeStruct(s, d) for s, d in signature])
+        def lower(module):
+            lowered = jax.jit(_named(flat_fn, module)).lower(*[jax.ShapeDtypeStruct(s, d) for s, d in signature])
             return lowered, traced["tree"]
 
         return _executable(self.name, description, len(signature), lower, out_tree=True)
@@ -446,13 +448,13 @@ class Program:
 
 def _executable(name: str, description: list, n_in: int, lower: Callable, out_tree: bool = False):
     """The executable that `description` (JSON-able: everything it depends on) names: loaded from
-    the cache where stored, else compiled from ``lower()`` (a `jax.stages.Lowered` and its output
-    treedef, or ``None``) and stored. **Returns:** the executable, with its output treedef if
-    `out_tree`."""
+    the cache where stored, else compiled from ``lower(module)`` (a `jax.stages.Lowered` and its
+    output treedef, or ``None``; `module` the name to give the jitted function) and stored.
+    **Returns:** the executable, with its output treedef if `out_tree`."""
     root = cache_dir()
     path = None
+    digest = hashlib.sha256(json.dumps(description).encode()).hexdigest()
     if root is not None:
-        digest = hashlib.sha256(json.dumps(description).encode()).hexdigest()
         path = root / "programs" / f"{name}-{digest[:32]}.bin"
         if path.exists():
             loaded = _load(path, n_in, out_tree)
@@ -461,12 +463,22 @@ def _executable(name: str, description: list, n_in: int, lower: Callable, out_tr
                 _touch(path)
                 return loaded
     _from_jax_cache.seen = False
-    lowered, tree = lower()
+    # The digest in the module's name, which JAX's persistent cache keys by: after an edit
+    # elsewhere that leaves the program's text as it was, a cache of JAX's own (when a user has
+    # one) would serve an executable that cannot be stored again, and every later process would
+    # trace and lower the program anew.
+    lowered, tree = lower(f"{name}_{digest[:16]}")
     compiled = lowered.compile()
     _count("compiled")
     if path is not None and not _from_jax_cache.seen:
         _store(path, compiled, n_in, tree)
     return (compiled, tree) if out_tree else compiled
+
+
+def _named(fn: Callable, name: str) -> Callable:
+    """`fn` under `name` (the name of the module `jax.jit` lowers it to)."""
+    fn.__name__ = fn.__qualname__ = name
+    return fn
 
 
 #: Whether this thread's last compile was served by JAX's own persistent cache (when a user has

@@ -4,6 +4,7 @@ stale or unwritable cache costs a compile and a warning, never a wrong answer or
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -125,13 +126,14 @@ _SCRIPT = textwrap.dedent(
 _QUICK_COMPILE = "--xla_cpu_use_fusion_emitters=false --xla_backend_optimization_level=0"
 
 
-def _run(env) -> dict:
-    """`_SCRIPT` in a new process with `env`; without the test run's JAX compilation cache
-    (`conftest.py`) unless `env` gives one, so that only gaitjax's own cache is at work."""
+def _run(env, prelude: str = "") -> dict:
+    """`_SCRIPT` (after `prelude`) in a new process with `env`; without the test run's JAX
+    compilation cache (`conftest.py`) unless `env` gives one, so that only gaitjax's own cache
+    is at work."""
     inherited = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
     inherited["XLA_FLAGS"] = _QUICK_COMPILE
     out = subprocess.run(
-        [sys.executable, "-c", _SCRIPT], env=inherited | env, capture_output=True, text=True, timeout=600
+        [sys.executable, "-c", prelude + _SCRIPT], env=inherited | env, capture_output=True, text=True, timeout=600
     )
     assert out.returncode == 0, out.stderr
     return json.loads(out.stdout.strip().splitlines()[-1]) | {"stderr": out.stderr}
@@ -168,6 +170,29 @@ def test_programs_stored_while_jax_has_its_own_cache_load_in_the_next_process(tm
     loaded = _run(jax_cache | {"GAITJAX_CACHE_DIR": str(tmp_path / "second")})
     assert stored["stats"]["compiled"] >= 3  # built (by XLA or from JAX's cache) and run: the next process too
     np.testing.assert_array_equal(loaded["moment"], stored["moment"])
+
+
+@pytest.mark.slow
+def test_after_an_edit_that_keeps_the_programs_text_they_are_compiled_once_then_loaded(tmp_path):
+    """JAX's persistent cache on, then a comment added to the tree solver (of a copy of the
+    package the digests are read from): every stage's digest changes, its program text does
+    not. The next process compiles the stages (JAX's cache must not serve it an executable it
+    could not store) and the one after loads every one."""
+    env = {
+        "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "jax"),
+        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+        "GAITJAX_CACHE_DIR": str(tmp_path / "cache"),
+    }
+    before = _run(env)
+    source = tmp_path / "src" / "gaitjax"
+    shutil.copytree(programs._PACKAGE, source, ignore=shutil.ignore_patterns("__pycache__"))
+    solver = source / "kinematics" / "solve.py"
+    solver.write_text(solver.read_text() + "\n# an edit\n")
+    edited = f"from gaitjax import programs\nfrom pathlib import Path\nprograms._PACKAGE = Path({str(source)!r})\n"
+    after_edit, again = _run(env, edited), _run(env, edited)
+    assert after_edit["stats"]["compiled"] == before["stats"]["compiled"] >= 3
+    assert again["stats"]["compiled"] == 0 and again["stats"]["loaded"] == after_edit["stats"]["compiled"]
+    np.testing.assert_array_equal(again["moment"], before["moment"])
 
 
 @pytest.mark.slow
