@@ -8,7 +8,8 @@ Stages, one module each (each stage a function returning a JSON-able dict):
 - `benchmarks.frame_profile`: where a consistency frame goes;
 - `benchmarks.user_run`: `gaitjax analyze --example walking` as a user runs it (first run,
   later runs, repeats in one process), and the bundled trial stage by stage;
-- `benchmarks.cohort`: 24 walking trials by processes, `gaitjax batch` and Dask workers;
+- `benchmarks.cohort`: 24 walking trials by processes, `gaitjax batch` and Dask workers, and
+  OpenSim's IK and ID a process per trial, one and two at a time;
 - `benchmarks.peer`: OpenSim's IK and ID tools on the same trial.
 `benchmarks.fitting` and `benchmarks.dynamics` run on their own.
 
@@ -196,7 +197,7 @@ def run(
     say("gaitjax analyze --example walking: first run, later runs, repeats in one process ...")
     results["startup"] = run_child("startup", timeout=1800)
     say("  " + startup_line(results["startup"]))
-    say("a cohort of 24 walking trials: analyze processes, batch, batch on 1 and 2 Dask workers ...")
+    say("a cohort of 24 walking trials: analyze processes, batch, batch on 1 and 2 Dask workers, OpenSim ...")
     results["cohort"] = run_child("cohort", timeout=3600, osim=osim)
     say(f"  {results['cohort']['status']}")
     say("where a consistency frame goes ...")
