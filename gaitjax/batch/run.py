@@ -111,7 +111,8 @@ def local_client(workers: int):
     # adaptive thresholds: every large buffer is mapped afresh and its pages faulted in again,
     # and a trial runs 1.3× slower (filter 2×, ID 1.4×). Unset, the workers inherit this
     # process's environment (a threshold the user set still applies). Each worker's sampling
-    # profiler (every 10 ms, for the dashboard there is none of) holds the GIL a trial needs.
+    # profiler (every 10 ms, for a dashboard this cluster does not serve) holds the GIL a trial
+    # needs.
     dask.config.set(
         {
             "distributed.scheduler.allowed-failures": 1,
