@@ -187,6 +187,7 @@ def structure_digest(tree) -> str:
 
 _ENVIRONMENT: str | None = None
 _SOURCES: dict[str, str] = {}
+_SOURCES_LOCK = threading.Lock()
 _PACKAGE = Path(__file__).parent
 
 
@@ -265,13 +266,16 @@ def source_closure(module: str) -> list[Path]:
 
 def _source_digest(module: str) -> str:
     """Digest of `source_closure(module)`: an edit elsewhere in gaitjax (its readers, the
-    pipeline, the reports) leaves the program's cache entries valid."""
-    if module not in _SOURCES:
-        h = hashlib.sha256()
-        for path in source_closure(module):
-            h.update(str(path.relative_to(_PACKAGE)).encode() + b"\0" + path.read_bytes())
-        _SOURCES[module] = h.hexdigest()
-    return _SOURCES[module]
+    pipeline, the reports) leaves the program's cache entries valid. One thread at a time:
+    the programs' builder threads ask at once, and CPython 3.11's `ast.parse` is not safe to
+    run in several threads ("AST constructor recursion depth mismatch")."""
+    with _SOURCES_LOCK:
+        if module not in _SOURCES:
+            h = hashlib.sha256()
+            for path in source_closure(module):
+                h.update(str(path.relative_to(_PACKAGE)).encode() + b"\0" + path.read_bytes())
+            _SOURCES[module] = h.hexdigest()
+        return _SOURCES[module]
 
 
 # ---------------------------------------------------------------------- programs

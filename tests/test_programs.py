@@ -8,6 +8,7 @@ import shutil
 import subprocess
 import sys
 import textwrap
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import jax
@@ -261,6 +262,17 @@ def test_an_edit_outside_a_programs_closure_keeps_its_entries(tmp_path, monkeypa
     assert digests() == before
     (copy / "kinematics" / "solve.py").write_text((copy / "kinematics" / "solve.py").read_text() + "\n# an edit\n")
     assert all(a != b for a, b in zip(digests(), before, strict=True))
+
+
+def test_digests_asked_for_by_many_threads_at_once_are_those_of_one(monkeypatch):
+    """The programs' builder threads ask for their digests together; CPython 3.11's `ast.parse`
+    fails in several threads at once ("AST constructor recursion depth mismatch")."""
+    alone = [programs._source_digest(m) for m in STAGE_MODULES]
+    for _ in range(5):
+        monkeypatch.setattr(programs, "_SOURCES", {})
+        with ThreadPoolExecutor(8) as pool:
+            together = list(pool.map(programs._source_digest, STAGE_MODULES * 4))
+        assert together == alone * 4
 
 
 def test_the_cache_keeps_to_its_size_by_dropping_the_least_recently_used(tmp_path, monkeypatch):
