@@ -499,7 +499,7 @@ def _analyze_arguments(parser: argparse.ArgumentParser) -> None:
         "markers ('motion', the default); 'segments': masses and centres of mass alone",
     )
     parser.add_argument(
-        "--fit-steps", type=int, help="optimizer steps of --fit (default 300 for the dynamics pass, 150 for segments)"
+        "--fit-steps", type=int, help="most Levenberg–Marquardt steps of --fit (default 30)"
     )
     parser.add_argument(
         "--uncertainty",

@@ -195,6 +195,86 @@ def test_residual_terms_weigh_only_the_measured_frames(pendulum_trial, pass_prob
     assert abs(value(pushed(5), pass_problem.initial) - base) > 1e-3 * base
 
 
+def _flat_residuals(problem, like):
+    """``r(z)`` of `weighted_residuals` as one jitted vector function of `FitProblem.flat_z`."""
+
+    @jax.jit
+    def r(z):
+        rows, _ = fitting.weighted_residuals(problem, problem.unflat_z(like, z))
+        return jnp.concatenate([jnp.ravel(a) for a in jax.tree.leaves(rows)])
+
+    return r
+
+
+@pytest.mark.parametrize("which", ["pass", "kinematic"])
+def test_normal_equations_match_central_differences_of_the_residuals(pendulum_trial, pass_problem, which):
+    """``JᵣᵀJᵣ`` and ``Jᵣᵀr`` of `normal_equations` (a forward linearization, one tangent per
+    driver at every frame, reverse sweeps for the dynamics) against the Jacobian of the whole
+    residual vector by central differences in the scaled units, column by column."""
+    tree, trial, inertia = pendulum_trial
+    problem = pass_problem
+    if which == "kinematic":
+        free = ("lengths", "angles", "offsets", "driver_spline")
+        problem = fitting.fit_problem(tree.model, [trial], inertia=inertia, free=free, weights=NO_DYNAMICS)
+    params = _away(problem, seed=6)
+    r = _flat_residuals(problem, params)
+    z = problem.flat_z(params)
+    h = 1e-6
+    eye = np.eye(len(z))
+    J = np.stack([(r(z + h * e) - r(z - h * e)) / (2 * h) for e in eye], axis=1)
+    Ngg, bg, blocks, value, _ = fitting.normal_equations(problem, params)
+    ((Ncc, Ncg, bc),) = blocks
+    G = len(bg)
+    N = np.block([[Ngg, np.asarray(Ncg).T], [Ncg, Ncc]])
+    b = np.concatenate([bg, bc])
+    w = problem.weights.prior  # the prior's rows √w z are r's last: N and b leave them out
+    N, b = N + w * np.eye(len(z)), b + w * np.asarray(z)
+    np.testing.assert_allclose(float(value) + w * float(z @ z), float(problem.value(params)), rtol=1e-12)
+    np.testing.assert_allclose(N, J.T @ J, atol=1e-6 * np.abs(N).max())
+    np.testing.assert_allclose(b, J.T @ np.asarray(r(z)), atol=1e-6 * np.abs(b).max())
+    assert G == sum(np.size(a) for k, a in params.items() if k != "driver_spline")
+
+
+def test_least_squares_fit_ends_at_a_stationary_point(pendulum_trial):
+    """Levenberg–Marquardt on a small-residual problem (lengths, angles and smooth driver
+    corrections fitted to points with 2 mm of noise): the objective falls at every step to a
+    point that satisfies the bounded problem's optimality conditions by the reverse-mode
+    gradient (`value_and_grad`, an independent computation): zero off the bounds, pointing out
+    of the box on them."""
+    tree, trial, inertia = pendulum_trial
+    problem = fitting.fit_problem(tree.model, [trial], free=("lengths", "angles", "driver_spline"), weights=NO_DYNAMICS)
+    bounds = problem.bounds(lengths=(0.999, 1.001), angles=0.002, driver_spline=0.002)
+    report = fitting.fit_least_squares(problem, steps=30, bounds=bounds, rtol=1e-14)
+    assert np.all(np.diff(report.history) < 0)
+    _, grad = problem.value_and_grad(report.params)
+    g = _flat_grad(problem, grad)
+    _, grad0 = problem.value_and_grad(problem.initial)
+    tol = 1e-6 * np.abs(_flat_grad(problem, grad0)).max()
+    z = np.asarray(problem.flat_z(report.params))
+    lower = np.isclose(z, problem.flat_z(bounds.lower), rtol=0, atol=1e-9)
+    upper = np.isclose(z, problem.flat_z(bounds.upper), rtol=0, atol=1e-9)
+    inner = ~(lower | upper)
+    assert report.converged and inner.sum() >= 10 and lower.any() and upper.any()
+    assert np.abs(g[inner]).max() < tol
+    assert np.all(g[lower] > -tol) and np.all(g[upper] < tol)
+
+
+def test_least_squares_dynamics_pass_beats_adam(pass_problem):
+    """On the dynamics pass's kinds (a large-residual problem, where Gauss–Newton converges
+    only linearly) 25 Levenberg–Marquardt steps end lower than 300 Adam steps."""
+    bounds = pass_problem.bounds()
+    report = fitting.fit_least_squares(pass_problem, steps=25, bounds=bounds)
+    assert np.all(np.diff(report.history) < 0)
+    assert report.history[-1] < min(fitting.fit(pass_problem, steps=300, bounds=bounds).history)
+
+
+def _flat_grad(problem, grad) -> np.ndarray:
+    """``∂J/∂z`` in `FitProblem.flat_z` order (``∂J/∂p`` times the scales)."""
+    zero = problem.flat_z(problem.reference)
+    scaled = grad.map(lambda _, g, s: g * s, problem.scales)
+    return np.asarray(problem.flat_z(problem.to_p(scaled)) - zero)
+
+
 def test_implicit_gradient_matches_unrolled_newton(pendulum_trial, kinematic_problem):
     tree, trial, inertia = pendulum_trial
     unrolled = fitting.fit_problem(tree.model, [trial], free=KINEMATIC, weights=NO_DYNAMICS, unrolled=12)

@@ -5,6 +5,7 @@ from gaitjax import fitting
 trials = [fitting.make_trial(model.topology, points, t, loads)]
 problem = fitting.fit_problem(model, trials, inertia=inertia, free=("lengths", "angles", "mass"))
 report = fitting.fit(problem, steps=200)            # any optax optimizer: optimizer=...
+report = fitting.fit_least_squares(problem)         # or Levenberg–Marquardt on the residuals
 model, inertia = problem.apply(report.params)
 fitted, how = fitting.fit_subject(result)           # a lab trial's segment masses and COMs
 fitted, how = fitting.fit_subject(result, free=("mass", "com", "driver_spline"))  # the dynamics pass
@@ -12,7 +13,8 @@ fitted, how = fitting.fit_subject(result, free=("mass", "com", "driver_spline"))
 """
 
 from .fit import FitReport, default_optimizer, fit
-from .objective import KNOT_SPACING, TERMS, FitProblem, Trial, Weights, fit_problem, make_trial
+from .least_squares import fit_least_squares, normal_equations
+from .objective import KNOT_SPACING, TERMS, FitProblem, Trial, Weights, fit_problem, make_trial, weighted_residuals
 from .parameters import KINDS, Bounds, Parameters
 from .projection import frame_kinematics, project, project_unrolled
 from .subject import (
@@ -42,11 +44,14 @@ __all__ = [
     "Weights",
     "default_optimizer",
     "fit",
+    "fit_least_squares",
     "fit_problem",
     "fit_subject",
     "frame_kinematics",
     "make_trial",
+    "normal_equations",
     "project",
     "project_unrolled",
     "subject_problem",
+    "weighted_residuals",
 ]

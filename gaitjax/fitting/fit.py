@@ -103,15 +103,6 @@ def _floats(terms) -> dict[str, float]:
     return {k: float(v) for k, v in terms.items()}
 
 
-def _to_z(problem: FitProblem, p: Parameters) -> Parameters:
-    """The optimizer's scaled units ``z = (p − p_ref) / s``."""
-    return p.map(lambda _, v, r, s: (v - r) / s, problem.reference, problem.scales)
-
-
-def _to_p(problem: FitProblem, z: Parameters) -> Parameters:
-    return z.map(lambda _, v, r, s: r + s * v, problem.reference, problem.scales)
-
-
 @partial(jax.jit, static_argnames="optimizer")
 def _step(problem: FitProblem, bounds: Bounds, z, state, value, grad_p, *, optimizer):
     """One optimizer step in scaled units, projected into `bounds`: ``(z, state, moved)``.
@@ -121,10 +112,10 @@ def _step(problem: FitProblem, bounds: Bounds, z, state, value, grad_p, *, optim
     grad = grad_p.map(lambda _, g, s: g * s, problem.scales)  # ∂J/∂z
     kwargs = {}
     if isinstance(optimizer, optax.GradientTransformationExtraArgs):
-        kwargs = dict(value=value, grad=grad, value_fn=lambda zz: objective_terms(problem, _to_p(problem, zz))[0])
+        kwargs = dict(value=value, grad=grad, value_fn=lambda zz: objective_terms(problem, problem.to_p(zz))[0])
     delta, state = optimizer.update(grad, state, z, **kwargs)
-    p, moved = bounds.project(_to_p(problem, optax.apply_updates(z, delta)))
-    return _to_z(problem, p), state, moved
+    p, moved = bounds.project(problem.to_p(optax.apply_updates(z, delta)))
+    return problem.to_z(p), state, moved
 
 
 def fit(
@@ -165,7 +156,7 @@ def fit(
     start, moved = bounds.project(params0)
     optimizer = default_optimizer(steps) if optimizer is None else optimizer
     update = partial(_step, optimizer=optimizer)
-    z = _to_z(problem, start)
+    z = problem.to_z(start)
     state = optimizer.init(z)
     (value, (terms0, phi0)), grad = objective_and_gradient(problem, start)
     if not float(phi0) <= problem.tol:
@@ -182,7 +173,7 @@ def fit(
     for _ in range(steps):
         z, state, n = update(problem, bounds, z, state, value, grad)
         projected.append(int(n))
-        (value, (terms, phi)), grad = objective_and_gradient(problem, _to_p(problem, z))
+        (value, (terms, phi)), grad = objective_and_gradient(problem, problem.to_p(z))
         v = float(value)
         history.append(v)
         if not float(phi) <= problem.tol:
@@ -204,7 +195,7 @@ def fit(
             )
             break
         if v < best[0]:
-            best = (v, _to_p(problem, z), terms)
+            best = (v, problem.to_p(z), terms)
         calm = calm + 1 if abs(history[-2] - v) <= rtol * abs(v) else 0
         if calm >= patience:
             status, message = "converged", f"relative change below {rtol:g} for {patience} steps"

@@ -33,6 +33,7 @@ from typing import Mapping, Sequence
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.flatten_util import ravel_pytree
 
 from ..dynamics.inertia import BodyInertia
 from ..dynamics.inverse import trial_dynamics
@@ -57,6 +58,7 @@ __all__ = [
     "objective",
     "objective_and_gradient",
     "objective_terms",
+    "weighted_residuals",
     "TERMS",
 ]
 
@@ -219,13 +221,42 @@ class FitProblem:
 
         return Bounds(side(0), side(1))
 
+    def to_z(self, params: Parameters) -> Parameters:
+        """The optimizer's scaled units ``z = (p − p_ref) / s``."""
+        return params.map(lambda _, v, r, s: (v - r) / s, self.reference, self.scales)
+
+    def to_p(self, z: Parameters) -> Parameters:
+        """Parameters ``p = p_ref + s z`` from scaled units."""
+        return z.map(lambda _, v, r, s: r + s * v, self.reference, self.scales)
+
+    def flat_z(self, params: Parameters) -> jax.Array:
+        """``z`` as one vector: the whole-subject kinds (`ravel_pytree` order), then each
+        trial's `driver_spline` coefficients ``(K, n_dof)`` row-major."""
+        z = self.to_z(params)
+        whole, _ = ravel_pytree(replace(z, driver_spline=None))
+        return jnp.concatenate([whole, *(jnp.ravel(c) for c in z.driver_spline or ())])
+
+    def unflat_z(self, like: Parameters, flat) -> Parameters:
+        """The parameters whose `flat_z` is `flat` (shapes from `like`)."""
+        z = self.to_z(like)
+        whole, unravel = ravel_pytree(replace(z, driver_spline=None))
+        flat = jnp.asarray(flat)
+        G = whole.shape[0]
+        out = unravel(flat[:G]) if G else replace(z, driver_spline=None)
+        if z.driver_spline is not None:
+            ends = G + np.cumsum([c.size for c in z.driver_spline])
+            coeffs = [flat[e - c.size : e].reshape(c.shape) for c, e in zip(z.driver_spline, ends, strict=True)]
+            out = replace(out, driver_spline=tuple(coeffs))
+        return self.to_p(out)
+
     def apply(self, params: Parameters) -> tuple[Model, BodyInertia | None]:
         """The `Model` and `BodyInertia` that `params` describe (unfitted kinds from the table)."""
         return _apply(self, params)
 
     def terms(self, params: Parameters) -> tuple[jax.Array, dict[str, jax.Array]]:
         """``(J, {term: weighted value})`` at `params` (terms in `TERMS`)."""
-        return objective_terms(self, params)
+        value, (terms, _) = objective_terms(self, params)
+        return value, terms
 
     def value(self, params: Parameters) -> jax.Array:
         return objective_terms(self, params)[0]
@@ -452,8 +483,12 @@ def _offset_vectors(topology: Topology, X: jax.Array, offsets: jax.Array) -> jax
     return jnp.einsum("tpij,pj->tpi", frames, offsets)
 
 
-def _trial(problem: FitProblem, model: Model, inertia, offsets, drivers, smooth, trial: Trial) -> dict[str, jax.Array]:
-    """Per-frame results of one trial at the given model (see `FitProblem.evaluate`)."""
+def _trial(
+    problem: FitProblem, model: Model, inertia, offsets, drivers, smooth, local, trial: Trial
+) -> dict[str, jax.Array]:
+    """Per-frame results of one trial at the given model (see `FitProblem.evaluate`); `local`
+    `(T, 3, n_dof)` or ``None``: additive changes of each frame's ``θ, θ̇, θ̈`` (zero where the
+    least-squares fit linearizes, `gaitjax.fitting.least_squares`)."""
     topo = model.topology
     T, P = trial.points.shape[:2]
     measured = partial(measured_coordinates, topo, t=trial.t, vectors=trial.vectors, given=trial.given)
@@ -472,6 +507,8 @@ def _trial(problem: FitProblem, model: Model, inertia, offsets, drivers, smooth,
         theta, theta_d, theta_dd = (
             x + b @ smooth for x, b in zip((theta, theta_d, theta_dd), trial.basis, strict=True)
         )
+    if local is not None:
+        theta, theta_d, theta_dd = theta + local[:, 0], theta_d + local[:, 1], theta_dd + local[:, 2]
     frame = partial(
         frame_kinematics,
         model,
@@ -499,40 +536,43 @@ def _trial(problem: FitProblem, model: Model, inertia, offsets, drivers, smooth,
     return out
 
 
+def weighted_residuals(problem: FitProblem, params: Parameters, local=None):
+    """The objective's residuals, each weighted so that ``J`` is the sum of their squares:
+    ``({term: per trial (T, k) rows, or (n,) for the prior}, max_r |Φ_r|/s_r)``, tracking rows
+    ``(T, 3P)``, force and moment rows ``(T, 3)`` (zero off the measured frames and without
+    dynamics); `local` as in `_trial`, one per trial."""
+    w = problem.weights
+    model, inertia = _apply(problem, params)
+    results = _trials(problem, model, inertia, params, local)
+    frames = sum(r["q"].shape[0] for r in results)
+    n_points = model.topology.n_points
+    measured = sum(jnp.sum(trial.residual_frames) for trial in problem.trials)
+    track = jnp.sqrt(w.tracking / (frames * n_points * w.point_scale**2))
+    rows = dict(tracking=[track * r["point_error"].reshape(r["q"].shape[0], -1) for r in results])
+    for term, key, weight, scale in (
+        ("force", "base_force", w.force, w.force_scale),
+        ("moment", "base_moment", w.moment, w.moment_scale),
+    ):
+        rows[term] = [
+            jnp.sqrt(weight * tr.residual_frames / measured)[:, None] * r[key] / scale
+            if problem.dynamics
+            else jnp.zeros((r["q"].shape[0], 3))
+            for r, tr in zip(results, problem.trials, strict=True)
+        ]
+    deviation = params.map(lambda _, p, ref, s: (p - ref) / s, problem.reference, problem.scales)
+    rows["prior"] = jnp.sqrt(w.prior) * jnp.concatenate([jnp.ravel(a) for a in jax.tree.leaves(deviation)])
+    worst = jnp.max(jnp.stack([jnp.max(r["phi_max"]) for r in results]))
+    return rows, worst
+
+
 def objective(problem: FitProblem, params: Parameters):
     """``(J, (terms, max_r |Φ_r|/s_r))``: the objective, each weighted term (`TERMS`), and the
     projection's worst scaled constraint violation over every frame of every trial (above
     `problem.tol`: a frame did not converge, and the implicit derivatives are not those of a
     root)."""
-    w = problem.weights
-    model, inertia = _apply(problem, params)
-    results = _trials(problem, model, inertia, params)
-    frames = sum(r["q"].shape[0] for r in results)
-    n_points = model.topology.n_points
-    measured = sum(jnp.sum(trial.residual_frames) for trial in problem.trials)
-
-    def mean(key):
-        return sum(jnp.sum(r[key] ** 2) for r in results) / frames
-
-    def measured_mean(key):  # over the frames whose loads are measured (`Trial.residual_frames`)
-        return (
-            sum(jnp.sum(tr.residual_frames @ r[key] ** 2) for r, tr in zip(results, problem.trials, strict=True))
-            / measured
-        )
-
-    terms = dict(tracking=w.tracking * mean("point_error") / (n_points * w.point_scale**2))
-    zero = jnp.zeros(())
-    terms["force"] = w.force * measured_mean("base_force") / w.force_scale**2 if problem.dynamics else zero
-    terms["moment"] = w.moment * measured_mean("base_moment") / w.moment_scale**2 if problem.dynamics else zero
-    deviation = params.map(lambda _, p, ref, s: ((p - ref) / s) ** 2, problem.reference, problem.scales)
-    terms["prior"] = w.prior * deviation.total()
-    worst = jnp.max(jnp.stack([jnp.max(r["phi_max"]) for r in results]))
+    rows, worst = weighted_residuals(problem, params)
+    terms = {k: sum(jnp.sum(a**2) for a in jax.tree.leaves(rows[k])) for k in TERMS}
     return sum(terms.values()), (terms, worst)
-
-
-def _terms(problem: FitProblem, params: Parameters) -> tuple[jax.Array, dict[str, jax.Array]]:
-    value, (terms, _) = objective(problem, params)
-    return value, terms
 
 
 def _value_and_gradient(problem: FitProblem, params: Parameters):
@@ -547,8 +587,8 @@ def _per_frame(problem: FitProblem, params: Parameters):
 # a later process, another subject or another trial of the same shapes neither traces nor
 # compiles them again.
 
-#: ``(J, terms)`` of `objective`, one compiled call.
-objective_terms = Program("objective_terms", _terms)
+#: ``(J, (terms, max_r |Φ_r|/s_r))`` of `objective`, one compiled call.
+objective_terms = Program("objective_terms", objective)
 
 #: ``((J, (terms, max_r |Φ_r|/s_r)), ∂J/∂p)`` of `objective`, one compiled call.
 objective_and_gradient = Program("objective_and_gradient", _value_and_gradient)
@@ -556,11 +596,12 @@ objective_and_gradient = Program("objective_and_gradient", _value_and_gradient)
 _evaluate = Program("fit_evaluate", _per_frame)
 
 
-def _trials(problem: FitProblem, model: Model, inertia, params: Parameters):
+def _trials(problem: FitProblem, model: Model, inertia, params: Parameters, local=None):
     none = (None,) * len(problem.trials)
     drivers = none if params.drivers is None else params.drivers
     smooth = none if params.driver_spline is None else params.driver_spline
+    local = none if local is None else local
     return [
-        _trial(problem, model, inertia, params.offsets, d, c, trial)
-        for d, c, trial in zip(drivers, smooth, problem.trials, strict=True)
+        _trial(problem, model, inertia, params.offsets, d, c, u, trial)
+        for d, c, u, trial in zip(drivers, smooth, local, problem.trials, strict=True)
     ]

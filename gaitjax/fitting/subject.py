@@ -28,6 +28,7 @@ from ..pipeline.checks import dynamic_checks, measured_frames
 from ..pipeline.ground import ground_loads
 from ..pipeline.result import Result, flag_warnings, residual_summary
 from .fit import fit
+from .least_squares import fit_least_squares
 from .objective import KNOT_SPACING, Weights, fit_problem, make_trial
 
 __all__ = [
@@ -48,6 +49,8 @@ SUBJECT_PRIOR = 0.1
 #: and box: masses ×0.75–1.25, centres of mass ±3 cm, driver corrections ±0.1 rad (±10 cm).
 PASS_WEIGHTS = Weights(tracking=1.0, force=30.0, moment=3.0, prior=1e-3)
 PASS_BOUNDS = dict(mass=(0.75, 1.25), com=0.03, driver_spline=0.1)
+#: `fit_subject`'s most Levenberg–Marquardt steps (`fit_least_squares`).
+FIT_STEPS = 30
 _SEGMENT_GROUPS = {seg: bodies for seg, (_, bodies, _, _) in WB_SEGMENTS.items()}
 
 
@@ -131,7 +134,7 @@ def fit_subject(
     progress=None,
 ) -> tuple[Result, SubjectFit]:
     """A whole-body `Result` (`gaitjax.pipeline.analyze_trial`) made dynamically consistent by
-    gradient descent through the whole pipeline (`fit_problem`: projection, velocities,
+    Gauss–Newton steps through the whole pipeline (`fit_problem`: projection, velocities,
     accelerations, multipliers, with implicit derivatives).
 
     With ``free=("mass", "com", "driver_spline")`` (the dynamics pass of the module docstring;
@@ -145,14 +148,17 @@ def fit_subject(
     alone are fitted to the ``mass_orthogonal`` variant's residuals over the whole trial, and
     the returned `Result` has the fitted inertia in every variant.
 
-    `steps`: optimizer steps (default 300 for the dynamics pass, 150 for the segments alone);
-    `optimizer`: any optax transformation (default Adam, cosine-decayed).
+    `steps`: at most this many Levenberg–Marquardt steps (`fit_least_squares`, default
+    `FIT_STEPS`), or optimizer steps of `optimizer` (default 300);
+    `optimizer`: ``None`` for Levenberg–Marquardt, or any optax transformation (`fit`).
     **Returns:** ``(Result, SubjectFit)``."""
     if progress is not None:
-        progress("fit (compiling the objective's gradient)")
+        progress("fit (compiling the objective's Jacobian)")
     problem, bounds, loads = subject_problem(result, free, knot_spacing)
-    steps = steps or (300 if "driver_spline" in free else 150)
-    report = fit(problem, optimizer=optimizer, steps=steps, bounds=bounds)
+    if optimizer is None:
+        report = fit_least_squares(problem, steps=steps or FIT_STEPS, bounds=bounds, progress=progress)
+    else:
+        report = fit(problem, optimizer=optimizer, steps=steps or 300, bounds=bounds)
     _, inertia = problem.apply(report.params)
     names = [b.name for b in result.model.topology.bodies]
 

@@ -75,7 +75,9 @@ def _peak_rms(fy, mass: float) -> dict:
 def measured_frames(result) -> np.ndarray:
     """`(T,)` bool: the frames in which each foot is in swing or stands on a plate (gait events,
     `gaitjax.cycles.gait_events`), so that the ground reaction on the body is measured whole.
-    Elsewhere a foot stands beside the plates and the residual holds its unmeasured load."""
+    Elsewhere a foot stands beside the plates and the residual holds its unmeasured load. A
+    stance cut by the trial's start or end is measured when its one event comes from a plate
+    (the plate carried the foot from the first frame, or to the last)."""
     t = result.t
     events = gait_events(t, result.points, result.ground)
     measured = np.ones(len(t), dtype=bool)
@@ -83,11 +85,11 @@ def measured_frames(result) -> np.ndarray:
         mine = [e for e in events if e.side == s]
         if not mine:
             continue
-        start = (float(t[0]), "kinematic") if mine[0].kind == "toe_off" else None
+        start = (float(t[0]), mine[0].source) if mine[0].kind == "toe_off" else None
         for e in mine + [None]:
             if e is None or e.kind == "toe_off":
                 if start is not None:
-                    end = (float(t[-1]), "kinematic") if e is None else (e.time, e.source)
+                    end = (float(t[-1]), start[1]) if e is None else (e.time, e.source)
                     if "kinematic" in (start[1], end[1]):
                         measured &= ~((t >= start[0] - 1e-9) & (t <= end[0] + 1e-9))
                 start = None

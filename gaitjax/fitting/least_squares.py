@@ -1,0 +1,300 @@
+"""Levenberg–Marquardt on the objective's weighted residuals (`weighted_residuals`).
+
+The objective is a sum of squares, ``J(z) = |r(z)|²`` in the optimizer's scaled units ``z``
+(`FitProblem.scales`), so Gauss–Newton steps solve
+
+    (JᵣᵀJᵣ + μ D) δ = −Jᵣᵀ r,     D = diag(JᵣᵀJᵣ),
+
+with the damping ``μ`` raised after a step that does not lower ``J`` and lowered after one that
+does as well as the linear model predicts (Nielsen's rule). A step is clipped into the bounds.
+
+The Jacobian ``Jᵣ`` comes from one linearization of the whole pipeline per step
+(`jax.linearize`), pushed forward along
+
+- one tangent per entry of the whole-subject kinds (masses, centres of mass, lengths, …), and
+- ``3 n_dof`` tangents for all `driver_spline` coefficients at once: each frame's residuals
+  depend on that frame's ``θ, θ̇, θ̈`` alone, so a tangent moving one driver's value (rate,
+  acceleration) at *every* frame gives every frame's own column; the coefficients' columns
+  follow by the chain rule through the four cubic B-splines nonzero at that frame, and
+  ``JᵣᵀJᵣ`` is assembled frame by frame with its band structure.
+
+A step costs about ten gradient evaluations of the objective and does the work of many:
+a few tens of steps minimize the dynamics pass, where first-order optimizers take hundreds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.flatten_util import ravel_pytree
+
+from ..kinematics import ProjectionError
+from ..programs import Program
+from .fit import FitReport
+from .objective import TERMS, FitProblem, objective_terms, weighted_residuals
+from .parameters import Bounds, Parameters
+
+__all__ = ["fit_least_squares", "normal_equations"]
+
+
+def _spline_windows(basis: jax.Array) -> jax.Array:
+    """`(T, 4)` indices of the four B-splines nonzero at each frame (`bspline_basis`)."""
+    K = basis.shape[2]
+    first = jnp.argmax(jnp.any(basis != 0, axis=0), axis=1)
+    return jnp.minimum(first, K - 4)[:, None] + jnp.arange(4)
+
+
+def _normal_equations(problem: FitProblem, params: Parameters):
+    """``(N_gg, b_g, [(N_cc, N_cg, b_c) per trial], J, max_r |Φ_r|/s_r)`` at `params`: the blocks of
+    ``N = JᵣᵀJᵣ`` and ``b = Jᵣᵀ r`` in scaled units, ``g`` the whole-subject kinds
+    (`FitProblem.flat_z` order), ``c`` a trial's `driver_spline` coefficients; ``J = |r|²``.
+    The prior's rows are left out of ``N`` and ``b`` (`fit_least_squares` adds ``w I``, ``w z``)."""
+    spline = params.driver_spline
+    whole = replace(params, driver_spline=None)
+    n_dof = problem.model.topology.n_dof
+    frames = [tr.t.shape[0] for tr in problem.trials]
+    local0 = tuple(jnp.zeros((T, 3, n_dof)) for T in frames)
+
+    def rows(p, local):  # per trial: tracking (T, 3P) and dynamics (T, 6) rows
+        res, worst = weighted_residuals(problem, replace(p, driver_spline=spline), local)
+        dyn = [jnp.concatenate(fm, axis=1) for fm in zip(res["force"], res["moment"], strict=True)]
+        return res["tracking"], dyn, worst
+
+    (track, dyn, worst), linear = jax.linearize(rows, whole, local0)
+    r = [jnp.concatenate(a, axis=1) for a in zip(track, dyn, strict=True)]
+    zero_p = jax.tree.map(jnp.zeros_like, whole)
+    if whole.kinds:  # one tangent per whole-subject entry
+        scale, unravel = ravel_pytree(replace(problem.scales, driver_spline=None))
+        Jg = jax.vmap(lambda v: [jnp.concatenate(a, axis=1) for a in zip(*linear(v, local0)[:2], strict=True)])(
+            jax.vmap(unravel)(jnp.diag(scale))
+        )  # per trial (G, T, R)
+    else:
+        Jg = [jnp.zeros((0,) + a.shape) for a in r]
+    Ngg = sum(jnp.einsum("gtr,htr->gh", j, j) for j in Jg)
+    bg = sum(jnp.einsum("gtr,tr->g", j, a) for j, a in zip(Jg, r, strict=True))
+    blocks = []
+    if spline is not None:
+        # tracking rows: forward, one tangent per driver value θ_d moved at every frame
+        position = jnp.zeros((3, 1)).at[0].set(1.0)
+
+        def along(d):
+            return tuple(jnp.broadcast_to(position * (jnp.arange(n_dof) == d), (T, 3, n_dof)) for T in frames)
+
+        L_track = jax.vmap(lambda d: linear(zero_p, along(d))[0])(jnp.arange(n_dof))  # per trial (n, T, 3P)
+        # dynamics rows: reverse, one cotangent per residual component at every frame
+        _, pull = jax.vjp(lambda u: rows(whole, u)[1], local0)
+        L_dyn = jax.vmap(lambda e: pull([jnp.broadcast_to(e, (T, 6)) for T in frames])[0])(jnp.eye(6))
+        scales = problem.scales.driver_spline
+        for trial, Lt, Ld, j, a, s in zip(problem.trials, L_track, L_dyn, Jg, r, scales, strict=True):
+            T = a.shape[0]
+            K = trial.basis.shape[2]
+            window = _spline_windows(trial.basis)  # (T, 4)
+            Bw = jnp.take_along_axis(trial.basis, window[None], axis=2)  # (3, T, 4)
+            sw = s[window]  # (T, 4, n)
+            # the rows' derivatives by the four active coefficients of every driver: (T, 4 n, R)
+            Lc = jnp.concatenate(
+                [
+                    jnp.einsum("tj,dtr,tjd->tjdr", Bw[0], Lt, sw),
+                    jnp.einsum("atj,ktad,tjd->tjdk", Bw, Ld, sw),
+                ],
+                axis=3,
+            ).reshape(T, 4 * n_dof, -1)
+            index = (window[:, :, None] * n_dof + jnp.arange(n_dof)).reshape(T, 4 * n_dof)
+            Ncc = (
+                jnp.zeros((K * n_dof, K * n_dof))
+                .at[index[:, :, None], index[:, None, :]]
+                .add(jnp.einsum("tir,tjr->tij", Lc, Lc))
+            )
+            Ncg = jnp.zeros((K * n_dof, Jg[0].shape[0])).at[index].add(jnp.einsum("tir,gtr->tig", Lc, j))
+            bc = jnp.zeros(K * n_dof).at[index].add(jnp.einsum("tir,tr->ti", Lc, a))
+            blocks.append((Ncc, Ncg, bc))
+    value = sum(jnp.sum(a**2) for a in r)
+    return Ngg, bg, blocks, value, worst
+
+
+#: The blocks of ``JᵣᵀJᵣ`` and ``Jᵣᵀr``, ``|r|²`` and ``max_r |Φ_r|/s_r`` at the parameters, one compiled call.
+normal_equations = Program("normal_equations", _normal_equations)
+
+
+class _Normal:
+    """``N = JᵣᵀJᵣ + w I`` and ``b = Jᵣᵀr + w z`` (the prior ``w`` included) in blocks: dense for
+    the whole-subject entries ``g``, banded for each trial's spline coefficients ``c`` (a frame
+    couples four consecutive knots: bandwidth ``4 n_dof − 1``)."""
+
+    def __init__(self, Ngg, bg, blocks, z, w, n_dof):
+        G = len(bg)
+        self.G, self.u = G, 4 * n_dof - 1
+        self.Ngg = np.asarray(Ngg) + w * np.eye(G)
+        self.bg = np.asarray(bg) + w * z[:G]
+        self.Ncc, self.Ncg, self.bc = [], [], []
+        at = G
+        for Ncc, Ncg, bc in blocks:
+            k = len(bc)
+            self.Ncc.append(np.asarray(Ncc) + w * np.eye(k))
+            self.Ncg.append(np.asarray(Ncg))
+            self.bc.append(np.asarray(bc) + w * z[at : at + k])
+            at += k
+        diag = np.concatenate([np.diag(self.Ngg), *(np.diag(a) for a in self.Ncc)])
+        self.D = np.maximum(diag, 1e-12 * diag.max())
+
+    def _banded(self, A, d):
+        """``A + diag(d)`` in `scipy.linalg.cholesky_banded`'s upper form."""
+        ab = np.zeros((self.u + 1, len(A)))
+        for k in range(self.u + 1):
+            ab[self.u - k, k:] = np.diagonal(A, k)
+        ab[self.u] += d
+        return ab
+
+    def solve(self, mu: float, fixed: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """The step ``δ = −(N + μ D)⁻¹ b`` with the entries `fixed` set to `target`, by the Schur
+        complement on ``g`` (a fixed entry's diagonal outweighs its row by 10¹²)."""
+        from scipy.linalg import cho_solve_banded, cholesky_banded
+
+        G, at = self.G, self.G
+        H = np.where(fixed, 1e12 * self.D, 0.0)
+        D = mu * self.D + H
+        f = H * target - np.concatenate([self.bg, *self.bc])
+        S = self.Ngg + np.diag(D[:G])
+        rhs = f[:G].copy()
+        factors = []
+        for A, C in zip(self.Ncc, self.Ncg, strict=True):
+            k = len(A)
+            chol = cholesky_banded(self._banded(A, D[at : at + k]))
+            X = cho_solve_banded((chol, False), np.column_stack([C, f[at : at + k]]))  # A⁻¹ [N_cg  f_c]
+            S -= C.T @ X[:, :G]
+            rhs -= C.T @ X[:, G]
+            factors.append((chol, C, f[at : at + k]))
+            at += k
+        dg = np.linalg.solve(S, rhs)
+        steps = [dg]
+        for chol, C, fc in factors:
+            steps.append(cho_solve_banded((chol, False), fc - C @ dg))
+        return np.concatenate(steps)
+
+    def predicted(self, step: np.ndarray) -> float:
+        """The linear model's decrease of ``J``: ``−(2 bᵀδ + δᵀ N δ)``."""
+        G, at = self.G, self.G
+        dg = step[:G]
+        quad = dg @ self.Ngg @ dg
+        lin = self.bg @ dg
+        for A, C, bc in zip(self.Ncc, self.Ncg, self.bc, strict=True):
+            dc = step[at : at + len(bc)]
+            quad += dc @ A @ dc + 2 * dc @ C @ dg
+            lin += bc @ dc
+            at += len(bc)
+        return -(2 * lin + quad)
+
+
+def fit_least_squares(
+    problem: FitProblem,
+    params0: Parameters | None = None,
+    *,
+    steps: int = 30,
+    bounds: Bounds | None = None,
+    rtol: float = 1e-6,
+    damping: float = 1e-3,
+    progress=None,
+) -> FitReport:
+    """Minimize the objective of `problem` by Levenberg–Marquardt (module docstring).
+
+    **Arguments:**
+    - `problem`, `params0`, `bounds`: as in `fit`; `drivers` (one value per frame) is not
+      fitted here (its normal matrix would be dense in every frame pair): use `driver_spline`.
+    - `steps`: at most this many linearizations (accepted steps).
+    - `rtol`: converged when an accepted step lowers the objective by less than `rtol` of it.
+    - `damping`: the starting ``μ``.
+    - `progress`: called with a line of text after every linearization, or ``None``.
+
+    **Returns:** a `FitReport` (`history`: the objective at every linearization point).
+    """
+    params0 = problem.initial if params0 is None else params0
+    if params0.kinds != problem.free:
+        raise ValueError(f"params0 has kinds {params0.kinds} but the problem fits {problem.free}")
+    if params0.drivers is not None:
+        raise ValueError(
+            "fit_least_squares does not fit per-frame 'drivers' corrections: fit 'driver_spline' instead, "
+            "or use fit() with an optax optimizer"
+        )
+    bounds = problem.bounds() if bounds is None else bounds
+    bounds.check(params0)
+    start, moved = bounds.project(params0)
+    lower, upper = (np.asarray(problem.flat_z(side)) for side in (bounds.lower, bounds.upper))
+    params, value, mu, grow = start, None, damping, 2.0
+    history, projected = [], []
+    status, message = "max_steps", f"stopped after {steps} steps"
+    for _ in range(steps):
+        Ngg, bg, blocks, J, worst = normal_equations(problem, params)
+        z = np.asarray(problem.flat_z(params))
+        if value is None:
+            if not float(worst) <= problem.tol:
+                raise ProjectionError(
+                    f"the projection does not converge at the starting parameters (max_r |Φ_r|/s_r = "
+                    f"{float(worst):.3g} > tol = {problem.tol:g}). Check the trials (consistent_kinematics "
+                    "names the frames), or raise max_iter of fit_problem",
+                    np.zeros(0, int),
+                    (),
+                )
+            value = float(J) + problem.weights.prior * float(z @ z)
+            history.append(value)
+        normal = _Normal(Ngg, bg, blocks, z, problem.weights.prior, problem.model.topology.n_dof)
+        gradient = np.concatenate([normal.bg, *normal.bc])
+        held = ((z <= lower) & (gradient > 0)) | ((z >= upper) & (gradient < 0))
+        while mu < 1e12:  # damp until a step lowers J
+            step = _bounded_step(normal, mu, held, z, lower, upper)
+            trial, n_moved = bounds.project(problem.unflat_z(params, z + step))
+            step = np.asarray(problem.flat_z(trial)) - z
+            J_new, (_, worst_new) = objective_terms(problem, trial)
+            J_new = float(J_new)
+            predicted = normal.predicted(step)
+            rho = (value - J_new) / predicted if predicted > 0 else -1.0
+            if np.isfinite(J_new) and float(worst_new) <= problem.tol and rho > 0:
+                mu *= max(1 / 3, 1 - (2 * rho - 1) ** 3)
+                grow = 2.0
+                break
+            mu *= grow
+            grow *= 2
+        else:
+            status, message = "converged", "no step lowers the objective (the damping reached its limit)"
+            break
+        params, previous, value = trial, value, J_new
+        history.append(value)
+        projected.append(int(n_moved))
+        if progress is not None:
+            progress(f"fit step {len(projected)}: objective {value:.6g}")
+        if previous - value <= rtol * abs(value):
+            status, message = "converged", f"a step lowered the objective by less than {rtol:g} of it"
+            break
+    return FitReport(
+        params0,
+        start,
+        params,
+        np.array(history),
+        _terms(problem, start),
+        _terms(problem, params),
+        status,
+        message,
+        np.array(projected, dtype=int),
+        int(moved),
+    )
+
+
+def _bounded_step(normal: _Normal, mu: float, held, z, lower, upper) -> np.ndarray:
+    """A damped step inside the box: entries `held` stay, and an entry the step carries past a
+    bound is set on it and the rest solved again (a few rounds)."""
+    fixed, target = held.copy(), np.zeros_like(z)
+    for _ in range(8):
+        step = normal.solve(mu, fixed, target)
+        out = ((z + step < lower) | (z + step > upper)) & ~fixed
+        if not out.any():
+            break
+        target[out] = np.clip(z + step, lower, upper)[out] - z[out]
+        fixed |= out
+    return step
+
+
+def _terms(problem: FitProblem, params: Parameters) -> dict[str, float]:
+    _, (terms, _) = objective_terms(problem, params)
+    return {k: float(terms[k]) for k in TERMS}
