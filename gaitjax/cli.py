@@ -499,7 +499,9 @@ def _analyze_arguments(parser: argparse.ArgumentParser) -> None:
         "markers ('motion', the default); 'segments': masses and centres of mass alone",
     )
     parser.add_argument(
-        "--fit-steps", type=int, help="most Levenberg–Marquardt steps of --fit (default 30)"
+        "--fit-steps",
+        type=int,
+        help="most Levenberg–Marquardt steps of the dynamics pass (default 15), or Adam steps of --fit segments (150)",
     )
     parser.add_argument(
         "--uncertainty",

@@ -215,7 +215,8 @@ def test_normal_equations_match_central_differences_of_the_residuals(pendulum_tr
     problem = pass_problem
     if which == "kinematic":
         free = ("lengths", "angles", "offsets", "driver_spline")
-        problem = fitting.fit_problem(tree.model, [trial], inertia=inertia, free=free, weights=NO_DYNAMICS)
+        weights = replace(NO_DYNAMICS, priors=(("lengths", 0.5), ("driver_spline", 0.02)))
+        problem = fitting.fit_problem(tree.model, [trial], inertia=inertia, free=free, weights=weights)
     params = _away(problem, seed=6)
     r = _flat_residuals(problem, params)
     z = problem.flat_z(params)
@@ -227,9 +228,9 @@ def test_normal_equations_match_central_differences_of_the_residuals(pendulum_tr
     G = len(bg)
     N = np.block([[Ngg, np.asarray(Ncg).T], [Ncg, Ncc]])
     b = np.concatenate([bg, bc])
-    w = problem.weights.prior  # the prior's rows √w z are r's last: N and b leave them out
-    N, b = N + w * np.eye(len(z)), b + w * np.asarray(z)
-    np.testing.assert_allclose(float(value) + w * float(z @ z), float(problem.value(params)), rtol=1e-12)
+    w = np.asarray(problem.prior_weights())  # the prior's rows √w z are r's last: N and b leave them out
+    N, b = N + np.diag(w), b + w * np.asarray(z)
+    np.testing.assert_allclose(float(value) + float(w @ z**2), float(problem.value(params)), rtol=1e-12)
     np.testing.assert_allclose(N, J.T @ J, atol=1e-6 * np.abs(N).max())
     np.testing.assert_allclose(b, J.T @ np.asarray(r(z)), atol=1e-6 * np.abs(b).max())
     assert G == sum(np.size(a) for k, a in params.items() if k != "driver_spline")
@@ -363,6 +364,8 @@ def test_bad_arguments_are_refused(pendulum_trial, inertial_problem):
         fitting.fit_problem(tree.model, [trial], free=("length",))
     with pytest.raises(ValueError, match="needs the inertia table"):
         fitting.fit_problem(tree.model, [trial], free=("mass",))
+    with pytest.raises(ValueError, match="Weights.priors"):
+        fitting.fit_problem(tree.model, [trial], weights=fitting.Weights(priors=(("length", 1.0),)))
     with pytest.raises(ValueError, match="params0 has kinds"):
         fitting.fit(inertial_problem, fitting.Parameters(lengths=tree.model.lengths))
     b = inertial_problem.bounds()

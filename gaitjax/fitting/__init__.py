@@ -19,6 +19,7 @@ from .parameters import KINDS, Bounds, Parameters
 from .projection import frame_kinematics, project, project_unrolled
 from .subject import (
     PASS_BOUNDS,
+    PASS_STEPS,
     PASS_WEIGHTS,
     SUBJECT_BOUNDS,
     SUBJECT_PRIOR,
@@ -31,6 +32,7 @@ __all__ = [
     "KINDS",
     "KNOT_SPACING",
     "PASS_BOUNDS",
+    "PASS_STEPS",
     "PASS_WEIGHTS",
     "SUBJECT_BOUNDS",
     "SUBJECT_PRIOR",

@@ -51,7 +51,7 @@ def _normal_equations(problem: FitProblem, params: Parameters):
     """``(N_gg, b_g, [(N_cc, N_cg, b_c) per trial], J, max_r |Φ_r|/s_r)`` at `params`: the blocks of
     ``N = JᵣᵀJᵣ`` and ``b = Jᵣᵀ r`` in scaled units, ``g`` the whole-subject kinds
     (`FitProblem.flat_z` order), ``c`` a trial's `driver_spline` coefficients; ``J = |r|²``.
-    The prior's rows are left out of ``N`` and ``b`` (`fit_least_squares` adds ``w I``, ``w z``)."""
+    The prior's rows are left out of ``N`` and ``b`` (`fit_least_squares` adds ``diag(w)``, ``w z``)."""
     spline = params.driver_spline
     whole = replace(params, driver_spline=None)
     n_dof = problem.model.topology.n_dof
@@ -120,22 +120,22 @@ normal_equations = Program("normal_equations", _normal_equations)
 
 
 class _Normal:
-    """``N = JᵣᵀJᵣ + w I`` and ``b = Jᵣᵀr + w z`` (the prior ``w`` included) in blocks: dense for
+    """``N = JᵣᵀJᵣ + diag(w)`` and ``b = Jᵣᵀr + w z`` (the prior's weights `w` included) in blocks: dense for
     the whole-subject entries ``g``, banded for each trial's spline coefficients ``c`` (a frame
     couples four consecutive knots: bandwidth ``4 n_dof − 1``)."""
 
     def __init__(self, Ngg, bg, blocks, z, w, n_dof):
         G = len(bg)
         self.G, self.u = G, 4 * n_dof - 1
-        self.Ngg = np.asarray(Ngg) + w * np.eye(G)
-        self.bg = np.asarray(bg) + w * z[:G]
+        self.Ngg = np.asarray(Ngg) + np.diag(w[:G])
+        self.bg = np.asarray(bg) + w[:G] * z[:G]
         self.Ncc, self.Ncg, self.bc = [], [], []
         at = G
         for Ncc, Ncg, bc in blocks:
             k = len(bc)
-            self.Ncc.append(np.asarray(Ncc) + w * np.eye(k))
+            self.Ncc.append(np.asarray(Ncc) + np.diag(w[at : at + k]))
             self.Ncg.append(np.asarray(Ncg))
-            self.bc.append(np.asarray(bc) + w * z[at : at + k])
+            self.bc.append(np.asarray(bc) + w[at : at + k] * z[at : at + k])
             at += k
         diag = np.concatenate([np.diag(self.Ngg), *(np.diag(a) for a in self.Ncc)])
         self.D = np.maximum(diag, 1e-12 * diag.max())
@@ -222,6 +222,7 @@ def fit_least_squares(
     bounds.check(params0)
     start, moved = bounds.project(params0)
     lower, upper = (np.asarray(problem.flat_z(side)) for side in (bounds.lower, bounds.upper))
+    w = np.asarray(problem.prior_weights())
     params, value, mu, grow = start, None, damping, 2.0
     history, projected = [], []
     status, message = "max_steps", f"stopped after {steps} steps"
@@ -237,9 +238,9 @@ def fit_least_squares(
                     np.zeros(0, int),
                     (),
                 )
-            value = float(J) + problem.weights.prior * float(z @ z)
+            value = float(J) + float(w @ z**2)
             history.append(value)
-        normal = _Normal(Ngg, bg, blocks, z, problem.weights.prior, problem.model.topology.n_dof)
+        normal = _Normal(Ngg, bg, blocks, z, w, problem.model.topology.n_dof)
         gradient = np.concatenate([normal.bg, *normal.bc])
         held = ((z <= lower) & (gradient > 0)) | ((z >= upper) & (gradient < 0))
         while mu < 1e12:  # damp until a step lowers J

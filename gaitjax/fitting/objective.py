@@ -10,7 +10,7 @@ one subject (any number, any lengths) share the parameters and add up. The objec
 
     J(p) = w_track · mean |r(q*) + R d − r_meas|² / σ_p²      (points, over frames and points)
          + w_force · mean |F|² / σ_F² + w_moment · mean |M|² / σ_M²   (over frames)
-         + w_prior · Σ ((p − p_ref) / s)²                     (over the fitted entries)
+         + Σ w_prior,k ((p − p_ref) / s)²                     (over the fitted entries)
 
 with ``R d`` the point offsets (`Parameters.offsets`, zero if not fitted), ``p_ref`` the
 table (or the given reference) and ``s`` the per-kind `scales`, the same scales the optimizer
@@ -90,8 +90,10 @@ jax.tree_util.register_dataclass(
     Trial, data_fields=["t", "points", "vectors", "loads", "basis", "residual_frames"], meta_fields=["given"]
 )
 
-#: Default knot spacing (s) of the `driver_spline` corrections.
-KNOT_SPACING = 0.06
+#: Default knot spacing (s) of the `driver_spline` corrections: 40 ms follows a heel strike's
+#: transient (on the walking example 60 ms left peak residual forces twice as high, with larger
+#: joint-angle changes).
+KNOT_SPACING = 0.04
 
 
 def make_trial(
@@ -130,7 +132,8 @@ class Weights:
     **Fields:** `tracking`, `force`, `moment`, `prior` (dimensionless, ≥ 0; a zero weight
     drops its term, and zero `force` and `moment` skip the dynamics altogether);
     `point_scale` ``σ_p`` (m); `force_scale` ``σ_F`` (N; ``None``: 5 % of the subject's
-    weight) and `moment_scale` ``σ_M`` (N·m; ``None``: ``σ_F × 0.1 m``)."""
+    weight) and `moment_scale` ``σ_M`` (N·m; ``None``: ``σ_F × 0.1 m``); `priors` pairs
+    ``(kind, w)`` that replace `prior` for those kinds, e.g. ``(("mass", 0.1),)``."""
 
     tracking: float = 1.0
     force: float = 1.0
@@ -139,6 +142,11 @@ class Weights:
     point_scale: float = 0.01
     force_scale: float | None = None
     moment_scale: float | None = None
+    priors: tuple[tuple[str, float], ...] = ()
+
+    def prior_of(self, kind: str) -> float:
+        """The prior's weight ``w`` on `kind`."""
+        return dict(self.priors).get(kind, self.prior)
 
 
 #: Scale ``s`` of each kind: the unit the optimizer sees (and the priors' width). For `mass`
@@ -232,9 +240,11 @@ class FitProblem:
     def flat_z(self, params: Parameters) -> jax.Array:
         """``z`` as one vector: the whole-subject kinds (`ravel_pytree` order), then each
         trial's `driver_spline` coefficients ``(K, n_dof)`` row-major."""
-        z = self.to_z(params)
-        whole, _ = ravel_pytree(replace(z, driver_spline=None))
-        return jnp.concatenate([whole, *(jnp.ravel(c) for c in z.driver_spline or ())])
+        return _flat(self.to_z(params))
+
+    def prior_weights(self) -> jax.Array:
+        """The prior's weight ``w`` of every entry, in `flat_z` order."""
+        return _flat(self.reference.map(lambda k, v: jnp.full(v.shape, self.weights.prior_of(k))))
 
     def unflat_z(self, like: Parameters, flat) -> Parameters:
         """The parameters whose `flat_z` is `flat` (shapes from `like`)."""
@@ -278,6 +288,11 @@ jax.tree_util.register_dataclass(
     data_fields=["model", "inertia", "trials", "reference", "scales", "gravity"],
     meta_fields=["weights", "group_of", "groups", "method", "tol", "max_iter", "unrolled", "derivatives", "hold_mass"],
 )
+
+
+def _flat(params: Parameters) -> jax.Array:
+    whole, _ = ravel_pytree(replace(params, driver_spline=None))
+    return jnp.concatenate([whole, *(jnp.ravel(c) for c in params.driver_spline or ())])
 
 
 def _group_index(topology: Topology, inertia: BodyInertia | None, groups):
@@ -363,6 +378,9 @@ def fit_problem(
             "driver corrections move the positions but not the measured coordinates' derivatives "
             "that derivatives='mass_orthogonal' projects: fit them with derivatives='consistent'"
         )
+    bad = [(k, v) for k, v in weights.priors if k not in KINDS or not v >= 0]
+    if bad:
+        raise ValueError(f"Weights.priors {bad}: give (kind, weight ≥ 0) pairs with kinds from {KINDS}")
     group_of, group_names = _group_index(topo, inertia, groups)
     loose = _pose_read_bases(topo)
     if loose and inertia is not None and (weights.force or weights.moment) and {"lengths", "angles"} & set(free):
@@ -559,8 +577,7 @@ def weighted_residuals(problem: FitProblem, params: Parameters, local=None):
             else jnp.zeros((r["q"].shape[0], 3))
             for r, tr in zip(results, problem.trials, strict=True)
         ]
-    deviation = params.map(lambda _, p, ref, s: (p - ref) / s, problem.reference, problem.scales)
-    rows["prior"] = jnp.sqrt(w.prior) * jnp.concatenate([jnp.ravel(a) for a in jax.tree.leaves(deviation)])
+    rows["prior"] = jnp.sqrt(problem.prior_weights()) * problem.flat_z(params)
     worst = jnp.max(jnp.stack([jnp.max(r["phi_max"]) for r in results]))
     return rows, worst
 

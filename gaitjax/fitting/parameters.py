@@ -17,7 +17,7 @@ from the problem's model or inertia table). Physical units throughout:
 `drivers` are nuisance parameters: fitted with the subject's constants, they let every frame's
 pose follow all its points (inverse kinematics) instead of the driver angles measured from a
 few noisy points, whose errors the kinematic chain amplifies. `driver_spline` corrects the
-drivers' histories smoothly instead (`Trial.basis`, knots every 50–100 ms): the corrected
+drivers' histories smoothly instead (`Trial.basis`, knots every 40–100 ms): the corrected
 ``θ``, ``θ̇``, ``θ̈`` all come from the one curve, so the projection and the velocity and
 acceleration solves stay exact, and the base residuals respond to the corrections (a dynamics
 pass, `gaitjax.fitting.dynamics_pass`).

@@ -45,12 +45,15 @@ __all__ = [
 #: prior's weight (a 10 % mass or 1 cm change costs 0.1, against residual terms of order 1–100).
 SUBJECT_BOUNDS = dict(mass=(0.75, 1.25), com=0.03)
 SUBJECT_PRIOR = 0.1
-#: The dynamics pass's weights (`Weights`: σ_p 1 cm, σ_F 5 % of body weight, σ_M σ_F × 0.1 m)
-#: and box: masses ×0.75–1.25, centres of mass ±3 cm, driver corrections ±0.1 rad (±10 cm).
-PASS_WEIGHTS = Weights(tracking=1.0, force=30.0, moment=3.0, prior=1e-3)
+#: The dynamics pass's weights (`Weights`: σ_p 1 cm, σ_F 5 % of body weight, σ_M σ_F × 0.1 m;
+#: priors: a 10 % mass or 1 cm centre-of-mass change costs 0.1, a driver coefficient of 0.01 rad
+#: 0.003) and box: masses ×0.75–1.25, centres of mass ±3 cm, driver corrections ±0.1 rad (±10 cm).
+PASS_WEIGHTS = Weights(
+    tracking=1.0, force=100.0, moment=3.0, prior=1e-3, priors=(("mass", 0.1), ("com", 0.1), ("driver_spline", 3e-3))
+)
 PASS_BOUNDS = dict(mass=(0.75, 1.25), com=0.03, driver_spline=0.1)
-#: `fit_subject`'s most Levenberg–Marquardt steps (`fit_least_squares`).
-FIT_STEPS = 30
+#: The dynamics pass's most Levenberg–Marquardt steps (`fit_least_squares`).
+PASS_STEPS = 15
 _SEGMENT_GROUPS = {seg: bodies for seg, (_, bodies, _, _) in WB_SEGMENTS.items()}
 
 
@@ -148,17 +151,17 @@ def fit_subject(
     alone are fitted to the ``mass_orthogonal`` variant's residuals over the whole trial, and
     the returned `Result` has the fitted inertia in every variant.
 
-    `steps`: at most this many Levenberg–Marquardt steps (`fit_least_squares`, default
-    `FIT_STEPS`), or optimizer steps of `optimizer` (default 300);
-    `optimizer`: ``None`` for Levenberg–Marquardt, or any optax transformation (`fit`).
+    `steps`: the dynamics pass's most Levenberg–Marquardt steps (`fit_least_squares`, default
+    `PASS_STEPS`), or optimizer steps of `optimizer` (default 150); `optimizer`: any optax
+    transformation (`fit`; the segments alone default to Adam, cosine-decayed).
     **Returns:** ``(Result, SubjectFit)``."""
     if progress is not None:
         progress("fit (compiling the objective's Jacobian)")
     problem, bounds, loads = subject_problem(result, free, knot_spacing)
-    if optimizer is None:
-        report = fit_least_squares(problem, steps=steps or FIT_STEPS, bounds=bounds, progress=progress)
+    if "driver_spline" in free and optimizer is None:
+        report = fit_least_squares(problem, steps=steps or PASS_STEPS, bounds=bounds, progress=progress)
     else:
-        report = fit(problem, optimizer=optimizer, steps=steps or 300, bounds=bounds)
+        report = fit(problem, optimizer=optimizer, steps=steps or 150, bounds=bounds)
     _, inertia = problem.apply(report.params)
     names = [b.name for b in result.model.topology.bodies]
 
