@@ -1,7 +1,7 @@
 """Benchmark: gaitjax's dynamics pass against OpenSim's residual reduction (RRA) on the walking
 example, on RRA's window (0.75–1.25 s) and on gaitjax's measured frames.
 
-``python -m benchmarks.fitting_rra --anchors DIR [--steps 200] [--repeat 2]``
+``python -m benchmarks.fitting_rra --anchors DIR [--steps N] [--repeat 3] [--out FILE]``
 
 `DIR` holds OpenSim's Gait2354 pipeline files (the scaled model, ``subject01_Setup_RRA.xml``
 with its actuators, tasks and control constraints, the trial's ``.trc``, ``_grf.mot``,
@@ -85,7 +85,7 @@ def _figures(F, M) -> dict:
     return {"force_peak_n": peak(F), "force_rms_n": rms(F), "moment_peak_nm": peak(M), "moment_rms_nm": rms(M)}
 
 
-def run_gaitjax(steps: int, repeat: int) -> dict:
+def run_gaitjax(steps: int | None, repeat: int) -> dict:
     """The dynamics pass on the bundled walking trial: times, and the figures of the window and
     of the measured frames before (the ``consistent`` variant) and after (``fitted``)."""
     import gaitjax  # noqa: F401  (float64)
@@ -125,16 +125,34 @@ def run_gaitjax(steps: int, repeat: int) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--anchors", type=Path, required=True, help="folder of OpenSim's Gait2354 RRA files")
-    parser.add_argument("--steps", type=int, default=300)
-    parser.add_argument("--repeat", type=int, default=2)
+    parser.add_argument("--steps", type=int, help="most Levenberg–Marquardt steps (default: fit_subject's)")
+    parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--skip-rra", action="store_true")
+    parser.add_argument("--out", type=Path, help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
-    out = {}
+    cpu = next((line.split(":", 1)[1].strip() for line in _cpuinfo() if line.startswith("model name")), "")
+    out = {
+        "run": {
+            "utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
+            "machine": f"{cpu}, {os.cpu_count()} cores",
+            "load_average": os.getloadavg(),
+        }
+    }
     if not args.skip_rra:
         out["opensim_rra"] = run_rra(args.anchors)
     out["gaitjax"] = run_gaitjax(args.steps, args.repeat)
-    print(json.dumps(out, indent=1))
+    text = json.dumps(out, indent=1)
+    print(text)
+    if args.out:
+        args.out.write_text(text + "\n")
     return 0
+
+
+def _cpuinfo() -> list[str]:
+    try:
+        return Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return []
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ from gaitjax import fitting
 from gaitjax.dynamics import BodyInertia, Load, inverse_dynamics, make_loads, mass_orthogonal_kinematics
 from gaitjax.kinematics.constraints import driver_values
 from gaitjax.models.whole_body import SEGMENTS, whole_body
+from gaitjax.signal.filter import butterworth_lowpass
 from gaitjax.signal.spline import fit_spline
 from gaitjax.testing import ExactTree
 from gaitjax.testing.models import double_pendulum, smooth_motion
@@ -274,6 +275,103 @@ def _flat_grad(problem, grad) -> np.ndarray:
     zero = problem.flat_z(problem.reference)
     scaled = grad.map(lambda _, g, s: g * s, problem.scales)
     return np.asarray(problem.flat_z(problem.to_p(scaled)) - zero)
+
+
+@pytest.fixture(scope="module")
+def synthetic_pass():
+    """A trial with known truth: the double pendulum's exact motion (1 s at 100 Hz) and body
+    parameters, the support's wrench from their exact inverse dynamics as the measured load (the
+    true base residual is zero), points with 1.5 mm of noise filtered at 6 Hz, and a table 20 %
+    and 2 cm off."""
+    tree = double_pendulum()
+    theta = smooth_motion(tree, amplitude=0.8, seed=11)
+    t = np.arange(100) / 100.0
+
+    def q_of(s):
+        return tree.pose(theta(s)).reshape(-1)
+
+    def rates(s):
+        q, qd = jax.jvp(q_of, (s,), (1.0,))
+        return q, qd, jax.jvp(lambda u: jax.jvp(q_of, (u,), (1.0,))[1], (s,), (1.0,))[1]
+
+    q, qd, qdd = jax.vmap(rates)(jnp.asarray(t))
+    exact = gaitjax.Kinematics(tree.topology, jnp.asarray(t), q, qd, qdd)
+    B = len(tree.topology.bodies)
+    truth = BodyInertia(
+        jnp.array([0.0, 2.0, 1.5]),
+        jnp.array([[0.0, 0.0, 0.0], [0.2, -0.03, 0.02], [0.15, 0.03, -0.01]]),
+        jnp.broadcast_to(jnp.diag(jnp.array([0.02, 0.03, 0.04])), (B, 3, 3)),
+    )
+    free = inverse_dynamics(tree.model, truth, exact, None)
+    o = np.asarray(exact.point("o"))
+    loads = make_loads(
+        tree.topology,
+        {"support": Load("ground", force=np.asarray(free.base_force), point=o, moment=np.asarray(free.base_moment))},
+    )
+    assert np.abs(inverse_dynamics(tree.model, truth, exact, loads).base_force).max() < 1e-9
+    noisy = as_data(tree, np.asarray(q).reshape(len(t), -1, 3), noise=0.0015, seed=12)
+    filtered = {n: butterworth_lowpass(x, 100.0, 6.0) for n, x in noisy.items()}  # as the pipeline does
+    trial = fitting.make_trial(tree.topology, filtered, t, loads)
+    table = BodyInertia(
+        truth.mass * jnp.array([1.0, 1.2, 0.8]),
+        truth.com + jnp.array([[0, 0, 0], [-0.02, 0.02, 0], [0.02, 0, -0.02]]),
+        truth.inertia,
+    )
+    problem = fitting.fit_problem(tree.model, [trial], inertia=table, free=("mass", "com", "driver_spline"))
+    return tree, problem, truth, inverse_dynamics(tree.model, truth, exact, loads).moment
+
+
+def _moments(problem, params, loads):
+    out = problem.evaluate(params)[0]
+    model, inertia = problem.apply(params)
+    kin = gaitjax.Kinematics(model.topology, problem.trials[0].t, out["q"], out["qd"], out["qdd"])
+    return inverse_dynamics(model, inertia, kin, loads).moment
+
+
+def test_dynamics_pass_recovers_the_true_joint_moments(synthetic_pass):
+    """From a table 20 % and 2 cm off, the dynamics pass brings the joint moments' RMS error
+    against the exact ones down at least fourfold. Identifiable, and moved toward the truth: the links'
+    masses (2.4 → 2.19 kg of 2.0, 1.2 → 1.29 kg of 1.5). Not identified by this one trial: the centres of mass (2 cm
+    off, they end between 0.3 and 2.3 cm off: with the masses they trade against each other and
+    the corrections, as the first moments ``m c`` do), which the test does not assert."""
+    tree, problem, truth, true_moment = synthetic_pass
+    loads = problem.trials[0].loads
+    report = fitting.fit_least_squares(problem, bounds=problem.bounds(mass=(0.5, 1.5), com=0.05))
+    joints = [i for i, d in enumerate(tree.topology.drivers) if d.kind == "angle"]
+
+    def error(params):
+        return float(
+            np.sqrt(np.mean((np.asarray(_moments(problem, params, loads))[:, joints] - true_moment[:, joints]) ** 2))
+        )
+
+    before, after = error(problem.initial), error(report.params)
+    assert after < 0.25 * before, (before, after)
+    start, fitted = problem.initial, report.params
+    assert problem.groups == ("link1", "link2")
+    for g, b in enumerate((1, 2)):
+        assert abs(float(fitted.mass[g] - truth.mass[b])) < abs(float(start.mass[g] - truth.mass[b])), b
+
+
+def test_body_parameters_fitted_on_part_of_a_trial_lower_the_residuals_of_the_rest(synthetic_pass):
+    """No overfitting: masses and centres of mass fitted with the residual terms on the first
+    half of the frames, then held while the second half's motion alone is corrected, leave that
+    half (which the first fit never saw) a lower objective and base residual than the table
+    does (1.02 → 0.94 N RMS: the corrections absorb most of what wrong segments leave)."""
+    tree, problem, truth, _ = synthetic_pass
+    trial = problem.trials[0]
+    first = np.arange(len(trial.t)) < len(trial.t) // 2
+    half = replace(problem, trials=(replace(trial, residual_frames=jnp.asarray(first, float)),))
+    _, fitted = half.apply(fitting.fit_least_squares(half, bounds=half.bounds(mass=(0.5, 1.5), com=0.05)).params)
+    rest = replace(trial, residual_frames=jnp.asarray(~first, float))
+
+    def refit(inertia):  # (J, base force RMS of the held-out half)
+        motion = fitting.fit_problem(tree.model, [rest], inertia=inertia, free=("driver_spline",))
+        report = fitting.fit_least_squares(motion)
+        out = motion.evaluate(report.params)[0]
+        return report.history[-1], float(np.sqrt(np.mean(np.asarray(out["base_force"])[~first] ** 2)))
+
+    table, carried = refit(problem.inertia), refit(fitted)
+    assert carried[0] < table[0] and carried[1] < 0.95 * table[1], (table, carried)
 
 
 def test_implicit_gradient_matches_unrolled_newton(pendulum_trial, kinematic_problem):

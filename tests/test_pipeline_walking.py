@@ -65,15 +65,19 @@ def test_fit_reduces_the_residual_moments(walking, tmp_path):
 
 def test_dynamics_pass_lowers_the_measured_residuals_and_keeps_the_unfitted_tables(walking, tmp_path):
     """`gaitjax analyze --fit`: driver corrections, masses (total held) and centres of mass fitted
-    on the frames where every stance foot is on a plate; every force axis's peak and RMS fall
-    there, the markers are followed as well as before (+5 mm at most), no joint angle moves by
-    more than 1° RMS, the unfitted tables are written unchanged and the fitted ones beside them."""
+    on the frames where every stance foot is on a plate; there the residual forces end within
+    10 N peak and 5 N RMS on every axis and the moments within 15 N·m peak and 6 N·m RMS (OpenSim's
+    residual reduction on this trial: 4.6 / 19.7 / 3.8 N and 18.5 / 7.7 / 15.0 N·m peak), the
+    markers are followed as well as before (+5 mm at most), no joint angle moves by more than 1°
+    RMS, the unfitted tables are written unchanged and the fitted ones beside them."""
     out = tmp_path / "pass"
-    assert main(["analyze", "--example", "walking", "--fit", "--fit-steps", "60", "--out", str(out)]) == 0
+    assert main(["analyze", "--example", "walking", "--fit", "--out", str(out)]) == 0
     fit = json.loads((out / "fit.json").read_text())
     before, after = fit["base_residuals"]["before"], fit["base_residuals"]["after"]
     for key in ("force_peak_n", "force_rms_n", "moment_rms_nm"):
         assert np.all(np.array(after[key]) < np.array(before[key])), key
+    for key, limit in (("force_peak_n", 10.0), ("force_rms_n", 5.0), ("moment_peak_nm", 15.0), ("moment_rms_nm", 6.0)):
+        assert np.all(np.array(after[key]) <= limit), (key, after[key])
     assert fit["marker_rmse_mm"]["after"] <= fit["marker_rmse_mm"]["before"] + 5.0
     change = fit["driver_rms_change"]["per_driver"]
     assert max(v for k, v in change.items() if not k.startswith("pelvis_t")) <= 1.0
