@@ -1,25 +1,30 @@
 """Levenberg–Marquardt on the objective's weighted residuals (`weighted_residuals`).
 
 The objective is a sum of squares, ``J(z) = |r(z)|²`` in the optimizer's scaled units ``z``
-(`FitProblem.scales`), so Gauss–Newton steps solve
+(`FitProblem.scales`), so each step solves
 
     (JᵣᵀJᵣ + μ D) δ = −Jᵣᵀ r,     D = diag(JᵣᵀJᵣ),
 
 with the damping ``μ`` raised after a step that does not lower ``J`` and lowered after one that
-does as well as the linear model predicts (Nielsen's rule). A step is clipped into the bounds.
+does about as well as the linear model predicts (Nielsen's rule). Entries on a bound that the
+gradient pushes against are held; an entry a step would carry past its bound is set on it and
+the rest solved again.
 
 The Jacobian ``Jᵣ`` comes from one linearization of the whole pipeline per step
-(`jax.linearize`), pushed forward along
+(`jax.linearize`):
 
-- one tangent per entry of the whole-subject kinds (masses, centres of mass, lengths, …), and
-- ``3 n_dof`` tangents for all `driver_spline` coefficients at once: each frame's residuals
-  depend on that frame's ``θ, θ̇, θ̈`` alone, so a tangent moving one driver's value (rate,
-  acceleration) at *every* frame gives every frame's own column; the coefficients' columns
-  follow by the chain rule through the four cubic B-splines nonzero at that frame, and
-  ``JᵣᵀJᵣ`` is assembled frame by frame with its band structure.
+- a forward tangent per entry of the whole-subject kinds (masses, centres of mass, lengths, …);
+- for the `driver_spline` coefficients, which reach a frame through that frame's ``θ, θ̇, θ̈``
+  alone: a forward tangent per driver value moved at *every* frame gives every frame's own
+  column of the point rows, and a reverse sweep per residual component (force and moment,
+  summed over frames) every frame's row of the dynamic terms; the chain rule through the four
+  cubic B-splines nonzero at a frame gives the coefficients' columns.
 
-A step costs about ten gradient evaluations of the objective and does the work of many:
-a few tens of steps minimize the dynamics pass, where first-order optimizers take hundreds.
+``JᵣᵀJᵣ`` is assembled frame by frame: banded in each trial's coefficients (bandwidth
+``4 n_dof − 1``), dense in the whole-subject entries, and solved by a banded Cholesky
+factorization and a Schur complement. A step costs about ten gradients of the objective (0.8
+s against 0.1 s on the walking example, whose dynamics pass takes 15 steps) and does the work
+of many first-order ones.
 """
 
 from __future__ import annotations
