@@ -26,9 +26,10 @@ paths = write_outputs(result, "out/")
   and angles (deg) over each stride, long format (`subject, trial, side, stride, percent,
   variable, value`); `cycles.png`: their mean ± SD per side, toe off marked.
 - with a fit (`gaitjax analyze --fit`): `fit.json` (also under ``fit`` in `summary.json`),
-  `fit.png`; after the dynamics pass also `moments_fitted.csv` (the corrected kinematics with
-  the fitted segments) and `kinematics_fitted.csv`, beside the unfitted tables, and the fitted
-  variant's residual columns in `residuals.csv`.
+  `fit.png`, `fit_segments.toml` (the fitted segment masses, for ``--segments``); after the
+  dynamics pass also `moments_fitted.csv` (the corrected kinematics with the fitted segments)
+  and `kinematics_fitted.csv`, beside the unfitted tables, and the fitted variant's residual
+  columns in `residuals.csv`.
 - with the moments' uncertainty (`gaitjax.uncertainty.moment_uncertainty`, ``gaitjax analyze
   --uncertainty``): `moments_uncertainty.csv` (`time`, then per column of `moments.csv` —
   and the sagittal leg's ``hip_<side>`` — its SD and its 5 % and 95 % quantiles,
@@ -182,6 +183,7 @@ OUTPUT_NAMES = frozenset(
         "cutoff.png",
         "fit.json",
         "fit.png",
+        "fit_segments.toml",
         "moments_fitted.csv",
         "kinematics_fitted.csv",
         "moments_uncertainty.csv",
@@ -319,6 +321,7 @@ def _write_outputs(
         write_csv(path("kinematics_fitted.csv"), _kinematics_table(result, "fitted"))
     if fit is not None:
         write_json_summary(path("fit.json"), fit.summary())
+        Path(path("fit_segments.toml")).write_text(fit.segments_toml(), encoding="utf-8")
     if not plots:
         return paths
     progress("write_plots")

@@ -15,7 +15,7 @@ import pytest
 
 from gaitjax.cli import main
 from gaitjax.io import read_sto
-from gaitjax.models import whole_body_topology
+from gaitjax.models import whole_body, whole_body_topology
 
 pytestmark = pytest.mark.slow
 
@@ -88,6 +88,10 @@ def test_dynamics_pass_lowers_the_measured_residuals_and_keeps_the_unfitted_tabl
     _, unfitted = _header(out / "moments_consistent.csv")
     assert names[0] == "time" and fitted.shape == unfitted.shape and not np.allclose(fitted, unfitted)
     assert (out / "kinematics_fitted.csv").is_file() and (out / "fit.png").is_file()
+    # the fitted masses carried to another analysis of the subject by --segments
+    model = whole_body(1.80, 72.6, segments_toml=out / "fit_segments.toml")
+    for seg, m in fit["segment_mass_kg"].items():
+        assert model.segments[seg].mass == pytest.approx(m["fitted"], abs=1e-6), seg
 
 
 def _header(path):

@@ -74,6 +74,19 @@ class SubjectFit:
     changes: dict = field(default_factory=dict)
     frames: np.ndarray | None = None
 
+    def segments_toml(self) -> str:
+        """The fitted segment masses as a `--segments` file (`gaitjax.models.anthropometry`):
+        an analysis of another trial of the subject given it starts from them. The fitted
+        centres of mass stay in `fit.json`: the file's ``com`` is a point on the segment's axis."""
+        total = sum(fitted for _, fitted in self.masses.values())
+        lines = [
+            f"# Segment masses fitted by gaitjax ({', '.join(self.free)}; {total:.3f} kg in all).",
+            "# Give it to `gaitjax analyze --segments`; the fitted centres of mass are in fit.json.",
+        ]
+        for seg, (_, fitted) in self.masses.items():
+            lines += ["", f"[segments.{seg}]", f"mass = {fitted:.6f}"]
+        return "\n".join(lines) + "\n"
+
     def summary(self) -> dict:
         r = self.report
         return {
