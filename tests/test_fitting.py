@@ -207,7 +207,7 @@ def _flat_residuals(problem, like):
     return r
 
 
-@pytest.mark.parametrize("which", ["pass", "kinematic"])
+@pytest.mark.parametrize("which", ["pass", "kinematic", "two trials"])
 def test_normal_equations_match_central_differences_of_the_residuals(pendulum_trial, pass_problem, which):
     """``JᵣᵀJᵣ`` and ``Jᵣᵀr`` of `normal_equations` (a forward linearization, one tangent per
     driver at every frame, reverse sweeps for the dynamics) against the Jacobian of the whole
@@ -218,6 +218,15 @@ def test_normal_equations_match_central_differences_of_the_residuals(pendulum_tr
         free = ("lengths", "angles", "offsets", "driver_spline")
         weights = replace(NO_DYNAMICS, priors=(("lengths", 0.5), ("driver_spline", 0.02)))
         problem = fitting.fit_problem(tree.model, [trial], inertia=inertia, free=free, weights=weights)
+    if which == "two trials":  # shared masses and centres of mass, each trial its own corrections
+        topo, T = tree.topology, 9
+        data = {n: np.asarray(trial.points[:T, i]) + 0.001 for i, n in enumerate(topo.point_names)}
+        vectors = topo.slot_names[topo.n_points :]
+        data |= {n: np.asarray(trial.vectors[:T, i]) for i, n in enumerate(vectors) if trial.given[i]}
+        loads = jax.tree.map(lambda a: a[:T], trial.loads)
+        other = fitting.make_trial(topo, data, np.asarray(trial.t[:T]), loads, knot_spacing=0.05)
+        trials = (*pass_problem.trials, other)
+        problem = fitting.fit_problem(tree.model, trials, inertia=inertia, free=pass_problem.free, hold_mass=True)
     params = _away(problem, seed=6)
     r = _flat_residuals(problem, params)
     z = problem.flat_z(params)
@@ -225,10 +234,16 @@ def test_normal_equations_match_central_differences_of_the_residuals(pendulum_tr
     eye = np.eye(len(z))
     J = np.stack([(r(z + h * e) - r(z - h * e)) / (2 * h) for e in eye], axis=1)
     Ngg, bg, blocks, value, _ = fitting.normal_equations(problem, params)
-    ((Ncc, Ncg, bc),) = blocks
-    G = len(bg)
-    N = np.block([[Ngg, np.asarray(Ncg).T], [Ncg, Ncc]])
-    b = np.concatenate([bg, bc])
+    assert len(blocks) == len(problem.trials)
+    G, n = len(bg), len(z)
+    N, b = np.zeros((n, n)), np.zeros(n)
+    N[:G, :G], b[:G] = Ngg, bg
+    at = G
+    for Ncc, Ncg, bc in blocks:  # the trials' corrections do not couple: zero blocks between them
+        k = len(bc)
+        N[at : at + k, at : at + k], N[at : at + k, :G], N[:G, at : at + k], b[at : at + k] = Ncc, Ncg, Ncg.T, bc
+        at += k
+    assert at == n
     w = np.asarray(problem.prior_weights())  # the prior's rows √w z are r's last: N and b leave them out
     N, b = N + np.diag(w), b + w * np.asarray(z)
     np.testing.assert_allclose(float(value) + float(w @ z**2), float(problem.value(params)), rtol=1e-12)
