@@ -192,8 +192,9 @@ def pendulum_problem():
 def test_fit_refuses_a_start_where_the_projection_does_not_converge(pendulum_problem):
     tree, trial = pendulum_problem
     problem = fitting.fit_problem(tree.model, [trial], free=("lengths",), max_iter=1)
-    with pytest.raises(ProjectionError, match=r"does not converge at the starting parameters .* raise max_iter"):
-        fitting.fit(problem, steps=3)
+    for run in (fitting.fit, fitting.fit_least_squares):
+        with pytest.raises(ProjectionError, match=r"does not converge at the starting parameters .* raise max_iter"):
+            run(problem, steps=3)
 
 
 def test_fit_stops_at_a_step_the_projection_cannot_reach(pendulum_problem):

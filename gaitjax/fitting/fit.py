@@ -118,6 +118,19 @@ def _step(problem: FitProblem, bounds: Bounds, z, state, value, grad_p, *, optim
     return problem.to_z(p), state, moved
 
 
+def check_start(problem: FitProblem, worst) -> None:
+    """Refuse a start where the projection does not converge (`worst`: ``max_r |Φ_r|/s_r``
+    over every frame): the implicit derivatives there would not be those of a root."""
+    if not float(worst) <= problem.tol:
+        raise ProjectionError(
+            f"the projection does not converge at the starting parameters (max_r |Φ_r|/s_r = {float(worst):.3g} > "
+            f"tol = {problem.tol:g}): its implicit derivatives would not be those of a root. Check the trials "
+            "(consistent_kinematics names the frames), or raise max_iter of fit_problem",
+            np.zeros(0, int),
+            (),
+        )
+
+
 def fit(
     problem: FitProblem,
     params0: Parameters | None = None,
@@ -159,14 +172,7 @@ def fit(
     z = problem.to_z(start)
     state = optimizer.init(z)
     (value, (terms0, phi0)), grad = objective_and_gradient(problem, start)
-    if not float(phi0) <= problem.tol:
-        raise ProjectionError(
-            f"the projection does not converge at the starting parameters (max_r |Φ_r|/s_r = {float(phi0):.3g} > "
-            f"tol = {problem.tol:g}): its implicit derivatives would not be those of a root. Check the trials "
-            "(consistent_kinematics names the frames), or raise max_iter of fit_problem",
-            np.zeros(0, int),
-            (),
-        )
+    check_start(problem, phi0)
     history, projected = [float(value)], []
     best = (float(value), start, terms0)
     status, message, calm = "max_steps", f"stopped after {steps} steps", 0

@@ -36,9 +36,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from ..kinematics import ProjectionError
 from ..programs import Program
-from .fit import FitReport
+from .fit import FitReport, check_start
 from .objective import TERMS, FitProblem, objective_terms, weighted_residuals
 from .parameters import Bounds, Parameters
 
@@ -235,14 +234,7 @@ def fit_least_squares(
         Ngg, bg, blocks, J, worst = normal_equations(problem, params)
         z = np.asarray(problem.flat_z(params))
         if value is None:
-            if not float(worst) <= problem.tol:
-                raise ProjectionError(
-                    f"the projection does not converge at the starting parameters (max_r |Φ_r|/s_r = "
-                    f"{float(worst):.3g} > tol = {problem.tol:g}). Check the trials (consistent_kinematics "
-                    "names the frames), or raise max_iter of fit_problem",
-                    np.zeros(0, int),
-                    (),
-                )
+            check_start(problem, worst)
             value = float(J) + float(w @ z**2)
             history.append(value)
         normal = _Normal(Ngg, bg, blocks, z, w, problem.model.topology.n_dof)
