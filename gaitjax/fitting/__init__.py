@@ -9,6 +9,7 @@ report = fitting.fit_least_squares(problem)         # or Levenberg–Marquardt o
 model, inertia = problem.apply(report.params)
 fitted, how = fitting.fit_subject(result)           # a lab trial's segment masses and COMs
 fitted, how = fitting.fit_subject(result, free=("mass", "com", "driver_spline"))  # the dynamics pass
+pairs = fitting.fit_trials([walk1, walk2], free=("mass", "com", "driver_spline"))  # one subject, shared segments
 ```
 """
 
@@ -25,6 +26,7 @@ from .subject import (
     SUBJECT_PRIOR,
     SubjectFit,
     fit_subject,
+    fit_trials,
     subject_problem,
 )
 
@@ -49,6 +51,7 @@ __all__ = [
     "fit_least_squares",
     "fit_problem",
     "fit_subject",
+    "fit_trials",
     "frame_kinematics",
     "make_trial",
     "normal_equations",

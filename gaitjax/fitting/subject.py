@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from types import SimpleNamespace
+from typing import Sequence
 
 import numpy as np
 
@@ -38,6 +39,7 @@ __all__ = [
     "SUBJECT_PRIOR",
     "SubjectFit",
     "fit_subject",
+    "fit_trials",
     "subject_problem",
 ]
 
@@ -110,26 +112,44 @@ class SubjectFit:
 def subject_problem(result: Result, free=("mass", "com"), knot_spacing: float = KNOT_SPACING):
     """The `FitProblem` of `fit_subject` for a whole-body `Result`, its `Bounds` and the trial's
     `Loads`."""
-    if result.subject.get("model") != "whole-body":
-        raise ValueError("fit_subject fits the whole-body model's segments; this result is not whole-body")
-    topology = result.model.topology
-    loads = ground_loads(topology, result.ground)
+    problem, bounds, (loads,) = _problem([result], free, knot_spacing)
+    return problem, bounds, loads
+
+
+def _problem(results, free, knot_spacing: float):
+    """`subject_problem` of several trials of one subject: ``(FitProblem, Bounds, [Loads])``."""
+    first = results[0]
+    for result in results:
+        if result.subject.get("model") != "whole-body":
+            raise ValueError("fit_subject fits the whole-body model's segments; a result is not whole-body")
+        same = (
+            result.model.topology.slot_names == first.model.topology.slot_names
+            and np.allclose(result.model.lengths, first.model.lengths)
+            and np.allclose(result.model.angles, first.model.angles)
+            and np.allclose(result.inertia.mass, first.inertia.mass)
+            and np.allclose(result.inertia.com, first.inertia.com)
+        )
+        if not same:
+            raise ValueError(
+                "fit_trials fits one subject: its trials must share the calibrated model and the segment table "
+                "(analyse them with the same static trial, height, mass and --segments)"
+            )
     motion = "driver_spline" in free
-    frames = measured_frames(result) if motion and tuple(result.sides) == ("r", "l") else None
-    if frames is not None and not frames.any():
-        frames = None
-    trial = make_trial(
-        topology,
-        dict(result.points) | dict(result.landmarks.vectors),
-        result.t,
-        loads,
-        residual_frames=frames,
-        knot_spacing=knot_spacing,
-    )
+    trials, loads = [], []
+    for result in results:
+        topology = result.model.topology
+        loads.append(ground_loads(topology, result.ground))
+        frames = measured_frames(result) if motion and tuple(result.sides) == ("r", "l") else None
+        if frames is not None and not frames.any():
+            frames = None
+        points = dict(result.points) | dict(result.landmarks.vectors)
+        trials.append(
+            make_trial(topology, points, result.t, loads[-1], residual_frames=frames, knot_spacing=knot_spacing)
+        )
     problem = fit_problem(
-        result.model,
-        [trial],
-        inertia=result.inertia,
+        first.model,
+        trials,
+        inertia=first.inertia,
         free=free,
         groups=_SEGMENT_GROUPS,
         weights=PASS_WEIGHTS if motion else Weights(tracking=0.0, prior=SUBJECT_PRIOR),
@@ -168,22 +188,55 @@ def fit_subject(
     `PASS_STEPS`), or optimizer steps of `optimizer` (default 150); `optimizer`: any optax
     transformation (`fit`; the segments alone default to Adam, cosine-decayed).
     **Returns:** ``(Result, SubjectFit)``."""
+    options = dict(free=free, steps=steps, optimizer=optimizer, knot_spacing=knot_spacing, progress=progress)
+    return fit_trials([result], **options)[0]
+
+
+def fit_trials(
+    results: Sequence[Result],
+    *,
+    free=("mass", "com"),
+    steps: int | None = None,
+    optimizer=None,
+    knot_spacing: float = KNOT_SPACING,
+    progress=None,
+) -> list[tuple[Result, SubjectFit]]:
+    """`fit_subject` of several trials of one subject at once: the segments' masses and centres
+    of mass are shared by all the trials (each trial's frames add to the one objective), the
+    dynamics pass's corrections are each trial's own. The trials must share the calibrated
+    model and the segment table. **Returns:** per trial, ``(Result, SubjectFit)``; the
+    `SubjectFit`s share one `FitReport` and the fitted masses."""
+    results = list(results)
+    if not results:
+        raise ValueError("give at least one result")
     if progress is not None:
         progress("fit (compiling the objective's Jacobian)")
-    problem, bounds, loads = subject_problem(result, free, knot_spacing)
+    problem, bounds, loads = _problem(results, free, knot_spacing)
     if "driver_spline" in free and optimizer is None:
         report = fit_least_squares(problem, steps=steps or PASS_STEPS, bounds=bounds, progress=progress)
     else:
         report = fit(problem, optimizer=optimizer, steps=steps or 150, bounds=bounds)
     _, inertia = problem.apply(report.params)
-    names = [b.name for b in result.model.topology.bodies]
+    table = results[0].inertia
+    names = [b.name for b in results[0].model.topology.bodies]
 
     def segment_mass(i, bodies) -> float:
         return float(sum(np.asarray(i.mass)[names.index(b)] for b in bodies))
 
-    masses = {seg: (segment_mass(result.inertia, b), segment_mass(inertia, b)) for seg, b in _SEGMENT_GROUPS.items()}
+    masses = {seg: (segment_mass(table, b), segment_mass(inertia, b)) for seg, b in _SEGMENT_GROUPS.items()}
     if "driver_spline" in free:
-        return _pass_result(result, problem, report, inertia, loads, masses)
+        return [
+            _pass_result(result, problem, report, inertia, trial_loads, masses, i)
+            for i, (result, trial_loads) in enumerate(zip(results, loads, strict=True))
+        ]
+    return [
+        _segments_result(result, report, inertia, trial_loads, masses, free)
+        for result, trial_loads in zip(results, loads, strict=True)
+    ]
+
+
+def _segments_result(result: Result, report, inertia, loads, masses, free):
+    """A `Result` with the fitted segments in every variant, and its `SubjectFit`."""
     projected = mass_orthogonal_kinematics(
         result.model, inertia, result.kinematics, result.variants["nonconsistent"], throw=False
     )
@@ -205,23 +258,24 @@ def _on(res, frames) -> dict:
     return residual_summary(SimpleNamespace(base_force=res.base_force[frames], base_moment=res.base_moment[frames]))
 
 
-def _pass_result(result: Result, problem, report, inertia, loads, masses):
-    """The dynamics pass's `Result` (the ``fitted`` variant beside the others) and `SubjectFit`."""
+def _pass_result(result: Result, problem, report, inertia, loads, masses, index: int):
+    """The dynamics pass's `Result` of trial `index` (the ``fitted`` variant beside the others)
+    and its `SubjectFit`."""
     topo = result.model.topology
-    before, after = (problem.evaluate(p)[0] for p in (report.start, report.params))
+    before, after = (problem.evaluate(p)[index] for p in (report.start, report.params))
     kin = Kinematics(topo, result.t, *(np.asarray(after[k]) for k in ("q", "qd", "qdd")))
     unfitted = Kinematics(topo, result.t, *(np.asarray(before[k]) for k in ("q", "qd", "qdd")))
     dyn = {
         "consistent": inverse_dynamics(result.model, result.inertia, unfitted, loads, throw=False),
         "fitted": inverse_dynamics(result.model, inertia, kin, loads, throw=False),
     }
-    frames = np.asarray(problem.trials[0].residual_frames) > 0
+    frames = np.asarray(problem.trials[index].residual_frames) > 0
     residuals = {"frames": frame_ranges(np.flatnonzero(frames))}
     residuals |= {"before": _on(dyn["consistent"], frames), "after": _on(dyn["fitted"], frames)}
     whole = {"before": residual_summary(dyn["consistent"]), "after": residual_summary(dyn["fitted"])}
     residuals |= {"whole_trial": whole}
-    trial = problem.trials[0]
-    correction = np.asarray(trial.basis[0] @ report.params.driver_spline[0])
+    trial = problem.trials[index]
+    correction = np.asarray(trial.basis[0] @ report.params.driver_spline[index])
     rms = np.sqrt(np.mean(correction**2, axis=0))
     change = {
         d.name: float(1e3 * v) if d.kind == "position" else float(np.degrees(v))
