@@ -130,11 +130,13 @@ def main(argv=None) -> int:
     parser.add_argument("--skip-rra", action="store_true")
     parser.add_argument("--out", type=Path, help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
-    cpu = next((line.split(":", 1)[1].strip() for line in _cpuinfo() if line.startswith("model name")), "")
+    from .suite import machine
+
+    here = machine()
     out = {
         "run": {
             "utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
-            "machine": f"{cpu}, {os.cpu_count()} cores",
+            "machine": f"{here['cpu']}, {here['cores']} cores",
             "load_average": os.getloadavg(),
         }
     }
@@ -146,13 +148,6 @@ def main(argv=None) -> int:
     if args.out:
         args.out.write_text(text + "\n")
     return 0
-
-
-def _cpuinfo() -> list[str]:
-    try:
-        return Path("/proc/cpuinfo").read_text().splitlines()
-    except OSError:
-        return []
 
 
 if __name__ == "__main__":

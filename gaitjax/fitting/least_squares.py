@@ -230,9 +230,9 @@ def fit_least_squares(
     params, value, mu, grow = start, None, damping, 2.0
     history, projected = [], []
     status, message = "max_steps", f"stopped after {steps} steps"
+    z = np.asarray(problem.flat_z(start))
     for _ in range(steps):
         Ngg, bg, blocks, J, worst = normal_equations(problem, params)
-        z = np.asarray(problem.flat_z(params))
         if value is None:
             check_start(problem, worst)
             value = float(J) + float(w @ z**2)
@@ -243,7 +243,8 @@ def fit_least_squares(
         while mu < 1e12:  # damp until a step lowers J
             step = _bounded_step(normal, mu, held, z, lower, upper)
             trial, n_moved = bounds.project(problem.unflat_z(params, z + step))
-            step = np.asarray(problem.flat_z(trial)) - z
+            z_trial = np.asarray(problem.flat_z(trial))
+            step = z_trial - z
             J_new, (_, worst_new) = objective_terms(problem, trial)
             J_new = float(J_new)
             predicted = normal.predicted(step)
@@ -257,7 +258,7 @@ def fit_least_squares(
         else:
             status, message = "converged", "no step lowers the objective (the damping reached its limit)"
             break
-        params, previous, value = trial, value, J_new
+        params, z, previous, value = trial, z_trial, value, J_new
         history.append(value)
         projected.append(int(n_moved))
         if progress is not None:

@@ -225,8 +225,9 @@ def fit_trials(
 
     masses = {seg: (segment_mass(table, b), segment_mass(inertia, b)) for seg, b in _SEGMENT_GROUPS.items()}
     if "driver_spline" in free:
+        before, after = (problem.evaluate(p) for p in (report.start, report.params))  # every trial at once
         return [
-            _pass_result(result, problem, report, inertia, trial_loads, masses, i)
+            _pass_result(result, problem, report, inertia, trial_loads, masses, i, before[i], after[i])
             for i, (result, trial_loads) in enumerate(zip(results, loads, strict=True))
         ]
     return [
@@ -258,11 +259,11 @@ def _on(res, frames) -> dict:
     return residual_summary(SimpleNamespace(base_force=res.base_force[frames], base_moment=res.base_moment[frames]))
 
 
-def _pass_result(result: Result, problem, report, inertia, loads, masses, index: int):
+def _pass_result(result: Result, problem, report, inertia, loads, masses, index: int, before, after):
     """The dynamics pass's `Result` of trial `index` (the ``fitted`` variant beside the others)
-    and its `SubjectFit`."""
+    and its `SubjectFit`; `before`, `after`: that trial's `FitProblem.evaluate` at the start and
+    at the fitted parameters."""
     topo = result.model.topology
-    before, after = (problem.evaluate(p)[index] for p in (report.start, report.params))
     kin = Kinematics(topo, result.t, *(np.asarray(after[k]) for k in ("q", "qd", "qdd")))
     unfitted = Kinematics(topo, result.t, *(np.asarray(before[k]) for k in ("q", "qd", "qdd")))
     dyn = {
