@@ -291,11 +291,10 @@ def _analyze(args: argparse.Namespace) -> int:
             print(f"marker map: {note}")
         fit = None
         if args.fit:
-            from gaitjax.fitting import fit_subject
+            from gaitjax.fitting import FIT_KINDS, fit_subject
 
             before = result.summary()["base_residuals"]["mass_orthogonal"]
-            free = ("mass", "com") if args.fit == "segments" else ("mass", "com", "driver_spline")
-            result, fit = fit_subject(result, free=free, steps=args.fit_steps, progress=_progress(start))
+            result, fit = fit_subject(result, free=FIT_KINDS[args.fit], steps=args.fit_steps, progress=_progress(start))
             if args.fit != "segments":
                 before = fit.residuals["before"]
         result = _with_uncertainty(result, args, start)

@@ -9,6 +9,7 @@ import json
 import os
 import shutil
 import signal
+import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
@@ -110,6 +111,8 @@ def _write(tmp_path, text: str) -> Path:
         (('cutoff = "residual"', 'cutoff = "residual"\nup = "x"'), r"up must be one of \('y', 'z'\)"),
         (('cutoff = "residual"', 'cutoff = "residual"\nuncertainty = "bootstrap"'), r"uncertainty must be one of"),
         (('cutoff = "residual"', 'cutoff = "residual"\nsamples = 1'), r"samples must be at least 2"),
+        (("mass = 80.0", 'mass = 80.0\nfit = "all"'), r"line 20 \(\[subjects.S02\] fit\): fit must be one of"),
+        (("mass = 70.0", 'mass = 70.0\nfit = "motion"'), r"line 35 .*subject 'S03'.s fit needs the whole-body model"),
     ],
 )
 def test_bad_manifests_are_refused_naming_the_line(tmp_path, change, message):
@@ -386,3 +389,98 @@ def _worker_running(client, prefix: str, seconds: float) -> str:
                 return worker
         time.sleep(0.05)
     raise AssertionError(f"no worker ran {prefix}* within two minutes")
+
+
+FITTED = """\
+[defaults]
+cutoff = "residual"
+
+[subjects.S01]
+mass = 72.6
+height = 1.8
+static = "subject01_static.trc"
+marker_map = "opensim-gait2354"
+fit = "motion"
+
+[subjects.S01.trials.walk1]
+markers = "subject01_walk1.trc"
+forces = "subject01_walk1_grf.mot"
+
+[subjects.S01.trials.noisy]
+markers = "noisy.csv"
+forces = "subject01_walk1_grf.mot"
+
+[subjects.S03]
+mass = 70.0
+height = 1.75
+marker_map = "plug-in-gait-lower"
+fit = "segments"
+
+[subjects.S03.trials.bmc]
+markers = "BMC_Gait.c3d"
+forces = "BMC_Gait.c3d"
+"""
+
+
+@pytest.mark.slow
+def test_a_fitted_subject_shares_its_segments_over_its_trials(sequential, study, tmp_path):
+    """A manifest's ``fit = "motion"``: the subject's two trials are fitted together (one set of
+    segment masses, written once for the subject; each trial its own corrections), each trial's
+    folder holds what ``gaitjax analyze --fit`` writes with its unfitted tables exactly as an
+    unfitted cohort's, and on the measured frames the peak residual forces fall sevenfold, below
+    the worst axis of OpenSim's residual reduction on the clean trial alone (19.7 N). A trial
+    its plausibility checks flag is written unfitted, left out of the fit, and says so. A
+    fitted subject's trial is complete only for the inputs of all the subject's trials."""
+    (study / "fitted.toml").write_text(FITTED)
+    cohort = batch.run(study / "fitted.toml", tmp_path, progress=False)
+    rows = {f"{r['subject']}/{r['trial']}": r for r in cohort.rows}
+    assert [rows[n]["status"] for n in ("S01/walk1", "S01/noisy")] == ["ok", "ok"]
+    fits = {t: json.loads((tmp_path / "S01" / t / "fit.json").read_text()) for t in ("walk1", "noisy")}
+    assert fits["walk1"]["segment_mass_kg"] == fits["noisy"]["segment_mass_kg"]  # shared
+    assert sum(m["fitted"] for m in fits["walk1"]["segment_mass_kg"].values()) == pytest.approx(72.6, rel=1e-9)
+    subject_toml = (tmp_path / "S01" / "fit_segments.toml").read_text()
+    for trial in ("walk1", "noisy"):
+        folder = tmp_path / "S01" / trial
+        assert (folder / "fit_segments.toml").read_text() == subject_toml
+        assert (folder / "moments_fitted.csv").is_file() and (folder / "kinematics_fitted.csv").is_file()
+        np.testing.assert_array_equal(_moments(folder), _moments(sequential.out / "S01" / trial))  # unfitted kept
+        residuals = fits[trial]["base_residuals"]
+        after, before = (np.array(residuals[k]["force_peak_n"]) for k in ("after", "before"))
+        assert np.all(after <= 19.7) and np.all(after <= 0.15 * before), (trial, after, before)
+        assert float(rows[f"S01/{trial}"]["fit_residual_force_peak_n"]) == after.max()
+    walk, noisy = (np.loadtxt(tmp_path / "S01" / t / "moments_fitted.csv", delimiter=",", skiprows=1) for t in fits)
+    assert np.abs(walk - noisy).max() > 0  # each trial its own corrections
+    flagged = rows["S03/bmc"]  # the lower-body model its marker map picks: its plausibility checks flag it
+    assert flagged["status"] == "flagged" and flagged["error"].startswith("left out of the fit of subject S03")
+    assert (tmp_path / "S03" / "bmc" / "moments.csv").is_file()
+    assert not (tmp_path / "S03" / "fit_segments.toml").exists()
+    again = batch.run(study / "fitted.toml", tmp_path, progress=False)
+    assert again.skipped == ("S01/walk1", "S01/noisy", "S03/bmc")
+    specs = batch.load_manifest(study / "fitted.toml").trials[:2]
+    digest = batch.input_digest(specs[0], fitted_with=specs)
+    other = replace(specs[1], markers=study / "subject01_walk1.trc")
+    assert batch.input_digest(specs[0], fitted_with=(specs[0], other)) != digest  # the other trial changed
+    assert batch.input_digest(specs[0]) != digest
+
+
+@pytest.mark.slow
+def test_a_fit_that_fails_writes_its_trials_unfitted_and_is_tried_again(study, tmp_path, monkeypatch):
+    """A subject whose fit raises: its trials are written unfitted, each row ``failed`` with the
+    fit's error, and a rerun runs the subject again."""
+
+    def refuse(results, **options):
+        raise RuntimeError("the projection did not converge at the start")
+
+    monkeypatch.setattr(sys.modules["gaitjax.batch.run"], "fit_trials", refuse)
+    manifest = study / "failing.toml"
+    manifest.write_text(FITTED.split("[subjects.S03]")[0])
+    first = batch.run(manifest, tmp_path, progress=False)
+    assert [r["status"] for r in first.rows] == ["failed", "failed"]
+    assert (
+        first.rows[0]["error"] == "the fit of subject S01: RuntimeError: the projection did not converge at the start"
+    )
+    for trial in ("walk1", "noisy"):
+        assert (tmp_path / "S01" / trial / "moments.csv").is_file()
+        assert not (tmp_path / "S01" / trial / "fit.json").exists()
+    assert not (tmp_path / "S01" / "fit_segments.toml").exists()
+    assert batch.run(manifest, tmp_path, progress=False).skipped == ()

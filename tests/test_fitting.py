@@ -207,6 +207,49 @@ def _flat_residuals(problem, like):
     return r
 
 
+def _other_trial(tree, trial, inertia, T: int = 9):
+    """Another trial of the pendulum: its first `T` frames 1 mm off, knots every 50 ms, and its
+    own calibration (links 1 % longer, centres of mass 4 mm off, moments of inertia 3 % up)."""
+    topo = tree.topology
+    data = {n: np.asarray(trial.points[:T, i]) + 0.001 for i, n in enumerate(topo.point_names)}
+    vectors = topo.slot_names[topo.n_points :]
+    data |= {n: np.asarray(trial.vectors[:T, i]) for i, n in enumerate(vectors) if trial.given[i]}
+    loads = jax.tree.map(lambda a: a[:T], trial.loads)
+    model = replace(tree.model, lengths=tree.model.lengths * 1.01)
+    own = replace(inertia, com=inertia.com + 0.004, inertia=inertia.inertia * 1.03)
+    return fitting.make_trial(topo, data, np.asarray(trial.t[:T]), loads, knot_spacing=0.05, model=model, inertia=own)
+
+
+def test_a_trial_with_its_own_calibration_is_evaluated_as_its_own_problem(pendulum_trial, pass_problem):
+    """Beside a trial of the problem's model, a trial with its own model and inertia table
+    (`make_trial(model=, inertia=)`) gives, at shared masses and centre-of-mass changes, exactly
+    what a problem of that model and table alone gives it."""
+    tree, trial, inertia = pendulum_trial
+    other = _other_trial(tree, trial, inertia)
+    pooled = fitting.fit_problem(
+        tree.model, (*pass_problem.trials, other), inertia=inertia, free=pass_problem.free, hold_mass=True
+    )
+    own_model = replace(tree.model, lengths=other.lengths)
+    alone = fitting.fit_problem(
+        own_model,
+        [replace(other, lengths=None, angles=None, inertia=None)],
+        inertia=other.inertia,
+        free=pass_problem.free,
+        hold_mass=True,
+    )
+    params = _away(pooled, seed=8)
+    shift = params.com - pooled.reference.com
+    own = replace(params, com=alone.reference.com + shift, driver_spline=params.driver_spline[1:])
+    pooled_out, alone_out = pooled.evaluate(params)[1], alone.evaluate(own)[0]
+    for key in ("q", "qd", "qdd", "base_force", "base_moment"):
+        np.testing.assert_allclose(pooled_out[key], alone_out[key], rtol=1e-12, atol=1e-12, err_msg=key)
+    model, fitted = pooled.apply(params, 1)
+    np.testing.assert_array_equal(model.lengths, other.lengths)
+    np.testing.assert_allclose(fitted.com, other.inertia.com + shift, atol=1e-15)
+    with pytest.raises(ValueError, match="fits one geometry to every trial"):
+        fitting.fit_problem(tree.model, [other], inertia=inertia, free=("lengths",), weights=NO_DYNAMICS)
+
+
 @pytest.mark.parametrize("which", ["pass", "kinematic", "two trials"])
 def test_normal_equations_match_central_differences_of_the_residuals(pendulum_trial, pass_problem, which):
     """``JᵣᵀJᵣ`` and ``Jᵣᵀr`` of `normal_equations` (a forward linearization, one tangent per
@@ -219,12 +262,7 @@ def test_normal_equations_match_central_differences_of_the_residuals(pendulum_tr
         weights = replace(NO_DYNAMICS, priors=(("lengths", 0.5), ("driver_spline", 0.02)))
         problem = fitting.fit_problem(tree.model, [trial], inertia=inertia, free=free, weights=weights)
     if which == "two trials":  # shared masses and centres of mass, each trial its own corrections
-        topo, T = tree.topology, 9
-        data = {n: np.asarray(trial.points[:T, i]) + 0.001 for i, n in enumerate(topo.point_names)}
-        vectors = topo.slot_names[topo.n_points :]
-        data |= {n: np.asarray(trial.vectors[:T, i]) for i, n in enumerate(vectors) if trial.given[i]}
-        loads = jax.tree.map(lambda a: a[:T], trial.loads)
-        other = fitting.make_trial(topo, data, np.asarray(trial.t[:T]), loads, knot_spacing=0.05)
+        other = _other_trial(tree, trial, inertia)  # and its own calibration
         trials = (*pass_problem.trials, other)
         problem = fitting.fit_problem(tree.model, trials, inertia=inertia, free=pass_problem.free, hold_mass=True)
     params = _away(problem, seed=6)
@@ -543,8 +581,8 @@ def test_trials_of_one_subject_share_the_segments_and_keep_their_own_corrections
     """`fit_trials`: the walking trial given twice is one subject's two trials. The segments are
     fitted once for both (one report, one set of masses, the total held), each trial gets its
     own corrections, and since the two trials are the same, so are their corrections and fitted
-    tables (the normal equations are symmetric in the trials); a trial of another calibrated
-    model is refused."""
+    tables (the normal equations are symmetric in the trials); a trial of another subject's
+    segment lengths is refused."""
     from gaitjax.examples import walking_example
 
     result = walking_example().analyze()
@@ -555,6 +593,6 @@ def test_trials_of_one_subject_share_the_segments_and_keep_their_own_corrections
     np.testing.assert_allclose(a.variants["fitted"].q, b.variants["fitted"].q, atol=1e-9)
     np.testing.assert_allclose(a.dynamics["fitted"].moment, b.dynamics["fitted"].moment, atol=1e-6)
     assert np.all(np.array(fit_a.residuals["after"]["force_peak_n"]) <= 10.0)
-    other = replace(result, model=replace(result.model, lengths=result.model.lengths * 1.02))
-    with pytest.raises(ValueError, match="share the calibrated model"):
+    other = replace(result, model=replace(result.model, lengths=result.model.lengths * 1.08))
+    with pytest.raises(ValueError, match="fits one subject"):
         fitting.fit_trials([result, other], free=("mass", "com", "driver_spline"))

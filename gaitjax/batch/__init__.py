@@ -9,7 +9,7 @@ cohort.rows                                                     # summary.csv, o
 """
 
 from .manifest import Manifest, ManifestError, TrialSpec, load_manifest
-from .run import Cohort, analyze_spec, input_digest, local_client, run
+from .run import Cohort, analyze_spec, analyze_subject, analyze_task, input_digest, local_client, run
 
 __all__ = [
     "Cohort",
@@ -17,6 +17,8 @@ __all__ = [
     "ManifestError",
     "TrialSpec",
     "analyze_spec",
+    "analyze_subject",
+    "analyze_task",
     "input_digest",
     "load_manifest",
     "local_client",

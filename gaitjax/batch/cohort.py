@@ -6,7 +6,9 @@ finished in an earlier run count too):
   residuals, peak plantarflexor moments, strides per side, seconds, the plausibility checks
   that flagged (``flags``) or repaired (``repaired``) and each check's value (``check_<name>``,
   docs/method.md §16); with the manifest's ``uncertainty``, each hip, knee and ankle moment
-  column's within-trial RMS SD (``uncertainty_sd_<column>``, docs/method.md §17);
+  column's within-trial RMS SD (``uncertainty_sd_<column>``, docs/method.md §17); for a fitted
+  subject's trials the fit's status and its residuals after (``fit``,
+  ``fit_residual_force_peak_n``, ``fit_residual_moment_peak_nm``, ``fit_marker_rmse_mm``);
 - ``cycles.csv``: every trial's ``cycles.csv`` rows in one long table;
 - ``cycles.png`` (all strides of the cohort) and ``<subject>_cycles.png`` (each subject's):
   mean ± SD per side over the gait cycle.

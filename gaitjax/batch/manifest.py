@@ -16,6 +16,9 @@ height = 1.80                   # m (required)
 static = "S01/static.trc"       # optional: standing trial for the marker map's clusters
 marker_map = "opensim-gait2354" # optional: a bundled map's name or a TOML file; else guessed
 segments = "S01/segments.toml"  # optional: measured segment properties
+fit = "motion"                  # optional: the dynamics pass over all the subject's trials together
+                                # (segments shared, corrections per trial; gaitjax.fitting.fit_trials),
+                                # "segments" (masses and centres of mass alone) or "off" (default)
 
 [subjects.S01.trials.walk1]
 markers = "S01/walk1.trc"       # .c3d, .trc or .csv (required)
@@ -37,7 +40,16 @@ from pathlib import Path
 
 __all__ = ["Manifest", "ManifestError", "TrialSpec", "load_manifest"]
 
-_SUBJECT_KEYS = {"mass": float, "height": float, "static": Path, "marker_map": str, "segments": Path, "trials": dict}
+_SUBJECT_KEYS = {
+    "mass": float,
+    "height": float,
+    "static": Path,
+    "marker_map": str,
+    "segments": Path,
+    "fit": str,
+    "trials": dict,
+}
+_FITS = ("off", "motion", "segments")  # gaitjax.fitting.FIT_KINDS, or none
 _TRIAL_KEYS = {
     "markers": Path,
     "forces": Path,
@@ -78,6 +90,7 @@ class TrialSpec:
     units: str | None = None
     uncertainty: str = "off"
     samples: int = 100
+    fit: str = "off"
 
     @property
     def name(self) -> str:
@@ -134,6 +147,8 @@ def load_manifest(path) -> Manifest:
                 raise where.error(header, None, f"subject {subject!r} has no {key}")
             if not spec[key] > 0:
                 raise where.error(header, key, f"{key} must be positive, got {spec[key]}")
+        if spec.get("fit", "off") not in _FITS:
+            raise where.error(header, "fit", f"fit must be one of {_FITS}, got {spec['fit']!r}")
         if not spec.get("trials"):
             raise where.error(header, None, f"subject {subject!r} has no [subjects.{subject}.trials.<name>] tables")
         for name, trial in spec["trials"].items():
@@ -147,6 +162,9 @@ def load_manifest(path) -> Manifest:
                     raise where.error(theader, None, f"trial {subject}/{name} has no {key} file")
             if trial.get("model", _MODELS[0]) not in _MODELS:
                 raise where.error(theader, "model", f"model must be one of {_MODELS}, got {trial['model']!r}")
+            if spec.get("fit", "off") != "off" and trial.get("model", _MODELS[0]) != _MODELS[0]:
+                message = f"subject {subject!r}'s fit needs the whole-body model, not {trial['model']!r}"
+                raise where.error(theader, "model", message)
             if trial.get("side", "r") not in ("r", "l"):
                 raise where.error(theader, "side", f"side must be 'r' or 'l', got {trial['side']!r}")
             if trial.get("samples", 2) < 2:
@@ -174,6 +192,7 @@ def load_manifest(path) -> Manifest:
                     mass=float(spec["mass"]),
                     height=float(spec["height"]),
                     marker_map=marker_map,
+                    fit=spec.get("fit", "off"),
                     **files,
                     **options,
                 )

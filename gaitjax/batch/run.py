@@ -12,13 +12,15 @@ the others go on. On Dask every worker is a process that loads or compiles each 
 and reuses it for all the trials it gets (the on-disk program cache is shared); a trial whose
 worker dies is retried once on another (`local_client` sets the scheduler's
 ``distributed.scheduler.allowed-failures`` to 1; set it so on a scheduler of your own), and a
-trial lost twice is recorded as failed.
+trial lost twice is recorded as failed. A subject with a manifest ``fit`` is one task: its
+trials analysed, then fitted together (`analyze_subject`), complete only as a whole.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shutil
 import time
 import traceback
@@ -26,6 +28,7 @@ from dataclasses import dataclass, replace
 from importlib import metadata
 from pathlib import Path
 
+from ..fitting import FIT_KINDS, fit_trials
 from ..io import check_output_folder, collected_warnings
 from ..pipeline import analyze_trial
 from ..pipeline.inputs import read_lab_files
@@ -34,9 +37,10 @@ from ..uncertainty import moment_uncertainty
 from .cohort import write_cohort
 from .manifest import Manifest, TrialSpec, load_manifest
 
-__all__ = ["Cohort", "analyze_spec", "input_digest", "local_client", "run"]
+__all__ = ["Cohort", "analyze_spec", "analyze_subject", "analyze_task", "input_digest", "local_client", "run"]
 
 STATUS_FILE = "status.json"  # per trial: what `run` needs to rebuild its summary row
+FIT_SEGMENTS = "fit_segments.toml"  # per fitted subject: its fitted segments, for --segments
 
 
 @dataclass(frozen=True)
@@ -61,41 +65,60 @@ class Cohort:
 def run(manifest, out, *, client=None, progress: bool = True, plots: bool = False) -> Cohort:
     """Analyse every trial of `manifest` (a `Manifest` or a path) into `out`; with a Dask
     `client` (``distributed.Client``) on its workers, else here, one after the other; `plots`:
-    each trial's plots too (the cohort's plots are always drawn).
+    each trial's plots too (the cohort's plots are always drawn). A subject with a ``fit`` is one
+    task (`analyze_subject`), complete only when all its trials are.
     **Returns:** the `Cohort` (also written: ``out/cohort/summary.csv``, ``cycles.csv``, plots)."""
     manifest = manifest if isinstance(manifest, Manifest) else load_manifest(manifest)
     out = check_output_folder(out, what="the cohort's output folder")
     out.mkdir(exist_ok=True)
-    done = {spec.name: _finished(out, spec, plots) for spec in manifest.trials}
-    todo = [spec for spec in manifest.trials if done[spec.name] is None]
-    bar = _Progress(len(manifest.trials), len(manifest.trials) - len(todo), enabled=progress)
-    rows = {name: row for name, row in done.items() if row is not None}
+    tasks = _tasks(manifest)
+    done = {}
+    for task in tasks:
+        finished = [_finished(out, spec, plots, task) for spec in task]
+        if all(row is not None for row in finished):
+            done |= {spec.name: row for spec, row in zip(task, finished, strict=True)}
+    todo = [task for task in tasks if task[0].name not in done]
+    bar = _Progress(len(manifest.trials), len(done), enabled=progress)
+    rows = dict(done)
     if client is None:
-        for spec in todo:
-            rows[spec.name] = analyze_spec(spec, str(out), plots=plots)
-            bar.update(rows[spec.name])
+        for task in todo:
+            for row in analyze_task(task, str(out), plots=plots):
+                rows[f"{row['subject']}/{row['trial']}"] = row
+                bar.update(row)
     else:
         from distributed import as_completed
 
         futures = {
             client.submit(
-                analyze_spec, spec, str(out), plots=plots, key=f"gaitjax-{spec.name}-{time.time_ns()}", pure=False
-            ): spec
-            for spec in todo
+                analyze_task, task, str(out), plots=plots, key=f"gaitjax-{task[0].name}-{time.time_ns()}", pure=False
+            ): task
+            for task in todo
         }
         for future in as_completed(futures):
-            spec = futures.pop(future)
+            task = futures.pop(future)
             try:
-                rows[spec.name] = future.result()
-            except Exception as e:  # noqa: BLE001  (a worker lost twice: the trial fails, the cohort goes on)
-                _remove_partial(out, spec)  # the dead workers' half-written folders
-                rows[spec.name] = _row(spec, "failed", f"{type(e).__name__}: {e}")
-            future.release()  # else a worker that dies later takes the row with it, and Dask reruns the trial
-            bar.update(rows[spec.name])
+                result = future.result()
+            except Exception as e:  # noqa: BLE001  (a worker lost twice: the task fails, the cohort goes on)
+                result = []
+                for spec in task:
+                    _remove_partial(out, spec)  # the dead workers' half-written folders
+                    result.append(_row(spec, "failed", f"{type(e).__name__}: {e}"))
+            future.release()  # else a worker that dies later takes the rows with it, and Dask reruns the task
+            for row in result:
+                rows[f"{row['subject']}/{row['trial']}"] = row
+                bar.update(row)
     bar.close()
     ordered = tuple(rows[spec.name] for spec in manifest.trials)
     write_cohort(out, ordered)
-    return Cohort(ordered, out, tuple(n for n, r in done.items() if r is not None))
+    return Cohort(ordered, out, tuple(spec.name for spec in manifest.trials if spec.name in done))
+
+
+def _tasks(manifest: Manifest) -> list[tuple[TrialSpec, ...]]:
+    """The cohort's units of work: a fitted subject's trials together, every other trial alone."""
+    tasks: dict[str, list[TrialSpec]] = {}
+    for spec in manifest.trials:
+        tasks.setdefault(spec.subject if spec.fit != "off" else spec.name, []).append(spec)
+    return [tuple(task) for task in tasks.values()]
 
 
 def local_client(workers: int):
@@ -130,46 +153,129 @@ def local_client(workers: int):
     return Client(cluster)
 
 
+def analyze_task(specs: tuple[TrialSpec, ...], out: str, *, plots: bool = False) -> list[dict]:
+    """A unit of `run`'s work: a fitted subject's trials (`analyze_subject`) or one trial
+    (`analyze_spec`). **Returns:** their summary rows."""
+    if specs[0].fit != "off":
+        return analyze_subject(specs, out, plots=plots)
+    return [analyze_spec(spec, out, plots=plots) for spec in specs]
+
+
 def analyze_spec(spec: TrialSpec, out: str, *, plots: bool = False) -> dict:
     """One trial, as ``gaitjax analyze`` runs it, into ``out/<subject>/<trial>/`` (its plots
     only if `plots`); its summary row (status ``failed`` with the error message instead of
     raising)."""
-    final = Path(out) / spec.subject / spec.trial
     _remove_partial(out, spec)  # left by a worker that died on this trial
     start = time.perf_counter()
     try:
         inputs = input_digest(spec)
-        with collected_warnings() as noted:
-            result = _analyze(spec)
-        result = replace(result, warnings=tuple(noted) + result.warnings)
-        row = {}
+        result = moment_uncertainty(_analyze(spec), spec.uncertainty, samples=spec.samples)
+        return _write(spec, result, out, inputs=inputs, plots=plots, start=start)
+    except Exception as e:  # noqa: BLE001  (`_failed` tells input errors from bugs)
+        return _failed(spec, e, start)
 
-        def status(folder: Path) -> dict[str, str]:
-            summary = json.loads((folder / "summary.json").read_text())
-            row.update(
-                _row(spec, summary.get("status", "ok"), "", summary, seconds=time.perf_counter() - start, inputs=inputs)
+
+def analyze_subject(specs: tuple[TrialSpec, ...], out: str, *, plots: bool = False) -> list[dict]:
+    """The trials of one subject with a manifest ``fit``: each analysed as `analyze_spec` does,
+    then fitted together (`gaitjax.fitting.fit_trials`: the segments shared, each trial's
+    corrections its own) and written with its fit, as ``gaitjax analyze --fit`` writes it; the
+    subject's fitted segments also in ``out/<subject>/fit_segments.toml``. A trial that fails,
+    or whose plausibility checks flag it, is left out of the fit (a flagged one is written
+    unfitted). If the fit fails, every trial is written unfitted and its row is ``failed`` with
+    the fit's error, so a rerun tries again. **Returns:** the trials' rows."""
+    subject, start = specs[0].subject, time.perf_counter()
+    segments = Path(out) / subject / FIT_SEGMENTS
+    segments.unlink(missing_ok=True)  # an earlier fit's, for other trials
+    rows, results = {}, {}
+    for spec in specs:
+        _remove_partial(out, spec)
+        try:
+            results[spec.name] = _analyze(spec)
+        except Exception as e:  # noqa: BLE001
+            rows[spec.name] = _failed(spec, e, start)
+    fitted = [name for name, result in results.items() if result.status == "ok"]
+    fits, error, notes = {}, "", {}
+    for name in results.keys() - set(fitted):
+        notes[name] = f"left out of the fit of subject {subject}: its plausibility checks flagged it"
+    if fitted:
+        try:
+            pairs = fit_trials([results[name] for name in fitted], free=FIT_KINDS[specs[0].fit])
+        except Exception as e:  # noqa: BLE001  (the trials are still written, unfitted)
+            error = f"the fit of subject {subject}: {type(e).__name__}: {e}"
+        else:
+            for name, (result, how) in zip(fitted, pairs, strict=True):
+                results[name], fits[name] = result, how
+            _write_text(segments, pairs[0][1].segments_toml())
+    seconds = (time.perf_counter() - start) / len(specs)
+    for spec in specs:
+        if spec.name in rows:
+            continue
+        try:
+            result = moment_uncertainty(results[spec.name], spec.uncertainty, samples=spec.samples)
+            inputs = input_digest(spec, fitted_with=specs)
+            fit, failed = fits.get(spec.name), error if spec.name in fitted else ""
+            note = notes.get(spec.name, "")
+            rows[spec.name] = _write(
+                spec, result, out, inputs=inputs, plots=plots, seconds=seconds, fit=fit, error=failed, note=note
             )
-            row["plots"] = plots
-            return {STATUS_FILE: json.dumps(row, indent=1)}
-
-        write_outputs(result, final, subject=spec.subject, trial=spec.trial, extra=status, plots=plots)
-        return row
-    except (ValueError, KeyError, RuntimeError, OSError) as e:  # gaitjax's input errors, files
-        return _row(spec, "failed", f"{type(e).__name__}: {e}", seconds=time.perf_counter() - start)
-    except Exception as e:  # noqa: BLE001  (a bug: say where, keep the cohort going)
-        where = traceback.extract_tb(e.__traceback__)[-1]
-        return _row(
-            spec,
-            "failed",
-            f"{type(e).__name__}: {e} (at {where.filename}:{where.lineno})",
-            seconds=time.perf_counter() - start,
-        )
+        except Exception as e:  # noqa: BLE001
+            rows[spec.name] = _failed(spec, e, start)
+    return [rows[spec.name] for spec in specs]
 
 
-def input_digest(spec: TrialSpec) -> str:
+def _write(
+    spec: TrialSpec,
+    result,
+    out: str,
+    *,
+    inputs: str,
+    plots: bool,
+    start: float | None = None,
+    seconds: float = 0.0,
+    fit=None,
+    error: str = "",
+    note: str = "",
+) -> dict:
+    """Write `result` (and its `fit`) into ``out/<subject>/<trial>/`` with its ``status.json``;
+    its row (``failed`` with `error` when one is given; `note` in its error column otherwise)."""
+    row = {}
+
+    def status(folder: Path) -> dict[str, str]:
+        summary = json.loads((folder / "summary.json").read_text())
+        took = time.perf_counter() - start if start is not None else seconds
+        state = "failed" if error else summary.get("status", "ok")
+        row.update(_row(spec, state, error or note, summary, seconds=took, inputs=inputs))
+        row["plots"] = plots
+        return {STATUS_FILE: json.dumps(row, indent=1)}
+
+    final = Path(out) / spec.subject / spec.trial
+    write_outputs(result, final, subject=spec.subject, trial=spec.trial, extra=status, fit=fit, plots=plots)
+    return row
+
+
+def _failed(spec: TrialSpec, e: Exception, start: float) -> dict:
+    """The row of a trial that raised `e`: gaitjax's input errors and files' errors by their
+    message, anything else (a bug) with where it was raised."""
+    seconds = time.perf_counter() - start
+    if isinstance(e, (ValueError, KeyError, RuntimeError, OSError)):
+        return _row(spec, "failed", f"{type(e).__name__}: {e}", seconds=seconds)
+    where = traceback.extract_tb(e.__traceback__)[-1]
+    return _row(spec, "failed", f"{type(e).__name__}: {e} (at {where.filename}:{where.lineno})", seconds=seconds)
+
+
+def _write_text(path: Path, text: str) -> None:
+    """`path` holding `text`, whole: written beside it, then renamed onto it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def input_digest(spec: TrialSpec, fitted_with: tuple[TrialSpec, ...] = ()) -> str:
     """A SHA-256 of everything a trial's outputs depend on: the contents of its files (markers,
     forces and a ``.mot``'s ``.xml``, static trial, segments, a marker map's TOML), the subject's
-    mass and height, the options (model, side, cut-off, axes, units, map) and gaitjax's version.
+    mass, height and fit, the options (model, side, cut-off, axes, units, map) and gaitjax's
+    version; for a fitted subject's trial, also the digests of every trial `fitted_with` it.
     A trial is complete only for the digest its ``status.json`` records."""
     files = {k: getattr(spec, k) for k in ("markers", "forces", "static", "segments")}
     if spec.forces.suffix.lower() == ".mot":
@@ -181,10 +287,12 @@ def input_digest(spec: TrialSpec) -> str:
         "subject": {"mass": spec.mass, "height": spec.height},
         "options": {
             k: getattr(spec, k)
-            for k in ("model", "side", "cutoff", "up", "units", "marker_map", "uncertainty", "samples")
+            for k in ("model", "side", "cutoff", "up", "units", "marker_map", "uncertainty", "samples", "fit")
         },
         "gaitjax": _version(),
     }
+    if fitted_with:
+        what["fitted_with"] = [input_digest(other) for other in fitted_with]
     return hashlib.sha256(json.dumps(what, sort_keys=True, default=str).encode()).hexdigest()
 
 
@@ -212,33 +320,36 @@ def _remove_partial(out, spec: TrialSpec) -> None:
 
 
 def _analyze(spec: TrialSpec):
-    files = read_lab_files(
-        spec.markers,
-        spec.forces,
-        static=spec.static,
-        marker_map=spec.marker_map,
-        model=spec.model,
-        up=spec.up,
-        units=spec.units,
-    )
-    result = analyze_trial(
-        files.markers,
-        files.plates,
-        marker_map=files.marker_map,
-        static=files.static,
-        mass=spec.mass,
-        height=spec.height,
-        model=files.model,
-        side=spec.side,
-        segments=spec.segments,
-        cutoff=spec.cutoff,
-    )
-    return moment_uncertainty(result, spec.uncertainty, samples=spec.samples)
+    """The trial's `Result` (without its uncertainty), with the warnings its stages gave."""
+    with collected_warnings() as noted:
+        files = read_lab_files(
+            spec.markers,
+            spec.forces,
+            static=spec.static,
+            marker_map=spec.marker_map,
+            model=spec.model,
+            up=spec.up,
+            units=spec.units,
+        )
+        result = analyze_trial(
+            files.markers,
+            files.plates,
+            marker_map=files.marker_map,
+            static=files.static,
+            mass=spec.mass,
+            height=spec.height,
+            model=files.model,
+            side=spec.side,
+            segments=spec.segments,
+            cutoff=spec.cutoff,
+        )
+    return replace(result, warnings=tuple(noted) + result.warnings)
 
 
-def _finished(out: Path, spec: TrialSpec, plots: bool) -> dict | None:
+def _finished(out: Path, spec: TrialSpec, plots: bool, task: tuple[TrialSpec, ...]) -> dict | None:
     """The row of a trial whose outputs are complete from an earlier run on the same inputs
-    (`input_digest`), with its plots if `plots`, else ``None``."""
+    (`input_digest`; of the whole `task` for a fitted subject), with its plots if `plots`, else
+    ``None``."""
     status = out / spec.subject / spec.trial / STATUS_FILE
     try:
         row = json.loads(status.read_text())
@@ -246,7 +357,8 @@ def _finished(out: Path, spec: TrialSpec, plots: bool) -> dict | None:
         return None
     if row.get("status") not in ("ok", "flagged") or (plots and not row.get("plots")):
         return None
-    return row if row.get("inputs") == input_digest(spec) else None
+    inputs = input_digest(spec, fitted_with=task) if spec.fit != "off" else input_digest(spec)
+    return row if row.get("inputs") == inputs else None
 
 
 def _row(
@@ -283,6 +395,16 @@ def _row(
         row[f"peak_plantarflexor_{side}_nm_per_kg"] = value
     for side, cycle in summary.get("gait_cycle", {}).items():
         row[f"strides_{side}"] = cycle["strides"]
+    if "fit" in summary:  # the fitted variant's residuals (the dynamics pass: on the measured frames)
+        fit = summary["fit"]
+        after = fit["base_residuals"]["after"]
+        row |= {
+            "fit": fit["status"],
+            "fit_residual_force_peak_n": max(after["force_peak_n"]),
+            "fit_residual_moment_peak_nm": max(after["moment_peak_nm"]),
+        }
+        if "marker_rmse_mm" in fit:
+            row["fit_marker_rmse_mm"] = fit["marker_rmse_mm"]["after"]
     for name, sd in summary.get("uncertainty", {}).get("sd_rms", {}).items():
         if name.startswith(("hip_", "knee_", "ankle_")):  # within-trial: RMS SD over the trial
             row[f"uncertainty_sd_{name}"] = sd

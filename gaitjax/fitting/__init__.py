@@ -19,6 +19,7 @@ from .objective import KNOT_SPACING, TERMS, FitProblem, Trial, Weights, fit_prob
 from .parameters import KINDS, Bounds, Parameters
 from .projection import frame_kinematics, project, project_unrolled
 from .subject import (
+    FIT_KINDS,
     PASS_BOUNDS,
     PASS_STEPS,
     PASS_WEIGHTS,
@@ -31,6 +32,7 @@ from .subject import (
 )
 
 __all__ = [
+    "FIT_KINDS",
     "KINDS",
     "KNOT_SPACING",
     "PASS_BOUNDS",

@@ -75,7 +75,9 @@ class Trial:
     ``None`` (gravity only); `basis` `(3, T, K)` the cubic B-splines of the `driver_spline`
     corrections and their rates at the frames (`gaitjax.signal.spline.bspline_basis`);
     `residual_frames` `(T,)` each frame's weight in the residual terms (1: its loads are
-    measured whole; 0: a foot stands beside the plates, its unmeasured load no error)."""
+    measured whole; 0: a foot stands beside the plates, its unmeasured load no error);
+    `lengths`, `angles`, `inertia`: the trial's own calibration, or ``None``: the problem's
+    (`make_trial`)."""
 
     t: jax.Array
     points: jax.Array
@@ -83,11 +85,16 @@ class Trial:
     loads: Loads | None
     basis: jax.Array | None = None
     residual_frames: jax.Array | None = None
+    lengths: jax.Array | None = None
+    angles: jax.Array | None = None
+    inertia: BodyInertia | None = None
     given: tuple[bool, ...] = field(default=())
 
 
 jax.tree_util.register_dataclass(
-    Trial, data_fields=["t", "points", "vectors", "loads", "basis", "residual_frames"], meta_fields=["given"]
+    Trial,
+    data_fields=["t", "points", "vectors", "loads", "basis", "residual_frames", "lengths", "angles", "inertia"],
+    meta_fields=["given"],
 )
 
 #: Default knot spacing (s) of the `driver_spline` corrections: 40 ms follows a heel strike's
@@ -104,13 +111,18 @@ def make_trial(
     *,
     residual_frames=None,
     knot_spacing: float = KNOT_SPACING,
+    model: Model | None = None,
+    inertia: BodyInertia | None = None,
 ) -> Trial:
     """A `Trial` from name → `(T, 3)` trajectories (as `consistent_kinematics` takes them) and
     optional `Loads` of the same frames (`gaitjax.dynamics.make_loads`).
 
     `residual_frames`: `(T,)` bool or weights, the frames whose base residuals enter the
     objective (default all; a lab trial's: `gaitjax.pipeline.checks.measured_frames`);
-    `knot_spacing`: of the `driver_spline` corrections' B-splines (s)."""
+    `knot_spacing`: of the `driver_spline` corrections' B-splines (s); `model`, `inertia`: the
+    trial's own calibration (one subject's trials, each calibrated on its own frames), used for
+    this trial instead of the problem's: the fitted masses scale its table as the problem's, and
+    fitted centres of mass move its own by the same change."""
     require_x64()
     P, V, given = stack_points(topology, points)
     t = check_times(t, P.shape[0])
@@ -122,7 +134,22 @@ def make_trial(
     if frames.shape != (len(t),) or not (frames >= 0).all() or not frames.any():
         raise ValueError(f"residual_frames must be {len(t)} nonnegative weights (or bools), not all zero")
     basis = jnp.asarray(bspline_basis(np.asarray(t), knot_spacing))
-    return Trial(jnp.asarray(t), jnp.asarray(P), jnp.asarray(V), loads, basis, jnp.asarray(frames), given)
+    if model is not None and model.topology.slot_names != topology.slot_names:
+        raise ValueError("the trial's model is of another topology than its points")
+    lengths, angles = (None, None) if model is None else (jnp.asarray(model.lengths), jnp.asarray(model.angles))
+    inertia = None if inertia is None else inertia.numpy()
+    return Trial(
+        jnp.asarray(t),
+        jnp.asarray(P),
+        jnp.asarray(V),
+        loads,
+        basis,
+        jnp.asarray(frames),
+        lengths,
+        angles,
+        inertia,
+        given,
+    )
 
 
 @dataclass(frozen=True)
@@ -259,9 +286,10 @@ class FitProblem:
             out = replace(out, driver_spline=tuple(coeffs))
         return self.to_p(out)
 
-    def apply(self, params: Parameters) -> tuple[Model, BodyInertia | None]:
-        """The `Model` and `BodyInertia` that `params` describe (unfitted kinds from the table)."""
-        return _apply(self, params)
+    def apply(self, params: Parameters, trial: int | None = None) -> tuple[Model, BodyInertia | None]:
+        """The `Model` and `BodyInertia` that `params` describe (unfitted kinds from the table);
+        of trial `trial` where it has its own calibration (`make_trial`)."""
+        return _apply(self, params, None if trial is None else self.trials[trial])
 
     def terms(self, params: Parameters) -> tuple[jax.Array, dict[str, jax.Array]]:
         """``(J, {term: weighted value})`` at `params` (terms in `TERMS`)."""
@@ -393,6 +421,12 @@ def fit_problem(
     for trial in trials:
         if trial.points.shape[1] != topo.n_points or len(trial.given) != topo.n_vectors:
             raise ValueError("a trial was made for another model; build it with make_trial(model.topology, ...)")
+        if trial.lengths is not None and {"lengths", "angles"} & set(free):
+            raise ValueError(
+                "fitting lengths or angles fits one geometry to every trial: build the trials without their own model"
+            )
+        if trial.inertia is not None and (inertia is None or trial.inertia.mass.shape != inertia.mass.shape):
+            raise ValueError("a trial's own inertia table needs the problem's inertia= of the same bodies")
     total = float(jnp.sum(inertia.mass)) if inertia is not None else 0.0
     g = jnp.asarray(gravity, jnp.float64)
     force_scale = weights.force_scale or 0.05 * total * float(jnp.linalg.norm(g))
@@ -451,16 +485,18 @@ def _table_group_mass(inertia: BodyInertia, group_of, n_groups: int) -> jax.Arra
 
 
 # ---------------------------------------------------------------------- the objective
-def _apply(problem: FitProblem, params: Parameters) -> tuple[Model, BodyInertia | None]:
+def _apply(problem: FitProblem, params: Parameters, trial: Trial | None = None) -> tuple[Model, BodyInertia | None]:
     model = problem.model
+    own = trial is not None and trial.lengths is not None
     model = Model(
         model.topology,
-        model.lengths if params.lengths is None else params.lengths,
-        model.angles if params.angles is None else params.angles,
+        params.lengths if params.lengths is not None else trial.lengths if own else model.lengths,
+        params.angles if params.angles is not None else trial.angles if own else model.angles,
     )
     table = problem.inertia
     if table is None:
         return model, None
+    own = trial is not None and trial.inertia is not None
     group = np.asarray(problem.group_of)
     in_group = group >= 0
     factor = jnp.ones_like(table.mass)
@@ -473,6 +509,9 @@ def _apply(problem: FitProblem, params: Parameters) -> tuple[Model, BodyInertia 
     if params.gyration is not None:
         gyration = jnp.where(in_group, params.gyration[np.maximum(group, 0)], 1.0)[:, None, None]
     com = table.com if params.com is None else params.com
+    if own:  # the trial's table, scaled and moved as the problem's
+        com = trial.inertia.com if params.com is None else trial.inertia.com + (params.com - table.com)
+        table = trial.inertia
     return model, BodyInertia(table.mass * factor, com, table.inertia * factor[:, None, None] * gyration**2)
 
 
@@ -560,10 +599,9 @@ def weighted_residuals(problem: FitProblem, params: Parameters, local=None):
     ``(T, 3P)``, force and moment rows ``(T, 3)`` (zero off the measured frames and without
     dynamics); `local` as in `_trial`, one per trial."""
     w = problem.weights
-    model, inertia = _apply(problem, params)
-    results = _trials(problem, model, inertia, params, local)
+    results = _trials(problem, params, local)
     frames = sum(r["q"].shape[0] for r in results)
-    n_points = model.topology.n_points
+    n_points = problem.model.topology.n_points
     measured = sum(jnp.sum(trial.residual_frames) for trial in problem.trials)
     track = jnp.sqrt(w.tracking / (frames * n_points * w.point_scale**2))
     rows = dict(tracking=[track * r["point_error"].reshape(r["q"].shape[0], -1) for r in results])
@@ -597,7 +635,7 @@ def _value_and_gradient(problem: FitProblem, params: Parameters):
 
 
 def _per_frame(problem: FitProblem, params: Parameters):
-    return _trials(problem, *_apply(problem, params), params)
+    return _trials(problem, params)
 
 
 # Compiled once per problem structure and kept in the program cache (`gaitjax.programs.Program`):
@@ -613,12 +651,12 @@ objective_and_gradient = Program("objective_and_gradient", _value_and_gradient)
 _evaluate = Program("fit_evaluate", _per_frame)
 
 
-def _trials(problem: FitProblem, model: Model, inertia, params: Parameters, local=None):
+def _trials(problem: FitProblem, params: Parameters, local=None):
     none = (None,) * len(problem.trials)
     drivers = none if params.drivers is None else params.drivers
     smooth = none if params.driver_spline is None else params.driver_spline
     local = none if local is None else local
     return [
-        _trial(problem, model, inertia, params.offsets, d, c, u, trial)
+        _trial(problem, *_apply(problem, params, trial), params.offsets, d, c, u, trial)
         for d, c, u, trial in zip(drivers, smooth, local, problem.trials, strict=True)
     ]

@@ -33,6 +33,7 @@ from .least_squares import fit_least_squares
 from .objective import KNOT_SPACING, Weights, fit_problem, make_trial
 
 __all__ = [
+    "FIT_KINDS",
     "PASS_BOUNDS",
     "PASS_WEIGHTS",
     "SUBJECT_BOUNDS",
@@ -56,6 +57,11 @@ PASS_WEIGHTS = Weights(
 PASS_BOUNDS = dict(mass=(0.75, 1.25), com=0.03, driver_spline=0.1)
 #: The dynamics pass's most Levenberg–Marquardt steps (`fit_least_squares`).
 PASS_STEPS = 15
+#: What ``gaitjax analyze --fit`` and a manifest's ``fit`` name: the kinds each fits.
+FIT_KINDS = {"motion": ("mass", "com", "driver_spline"), "segments": ("mass", "com")}
+#: `fit_trials`: trials of one subject, each calibrated on its own frames, differ in segment
+#: lengths by a few millimetres; more than this fraction is another subject.
+SAME_SUBJECT_LENGTHS = 0.05
 _SEGMENT_GROUPS = {seg: bodies for seg, (_, bodies, _, _) in WB_SEGMENTS.items()}
 
 
@@ -122,17 +128,17 @@ def _problem(results, free, knot_spacing: float):
     for result in results:
         if result.subject.get("model") != "whole-body":
             raise ValueError("fit_subject fits the whole-body model's segments; a result is not whole-body")
+        lengths = np.asarray(result.model.lengths) / np.asarray(first.model.lengths)
         same = (
             result.model.topology.slot_names == first.model.topology.slot_names
-            and np.allclose(result.model.lengths, first.model.lengths)
-            and np.allclose(result.model.angles, first.model.angles)
             and np.allclose(result.inertia.mass, first.inertia.mass)
-            and np.allclose(result.inertia.com, first.inertia.com)
+            and np.all(np.abs(lengths - 1) <= SAME_SUBJECT_LENGTHS)
         )
         if not same:
             raise ValueError(
-                "fit_trials fits one subject: its trials must share the calibrated model and the segment table "
-                "(analyse them with the same static trial, height, mass and --segments)"
+                "fit_trials fits one subject: its trials must share the segment table and their calibrated segment "
+                f"lengths agree within {SAME_SUBJECT_LENGTHS:.0%} (analyse them with the same height, mass and "
+                "--segments)"
             )
     motion = "driver_spline" in free
     trials, loads = [], []
@@ -143,8 +149,9 @@ def _problem(results, free, knot_spacing: float):
         if frames is not None and not frames.any():
             frames = None
         points = dict(result.points) | dict(result.landmarks.vectors)
+        own = dict(model=result.model, inertia=result.inertia) if len(results) > 1 else {}
         trials.append(
-            make_trial(topology, points, result.t, loads[-1], residual_frames=frames, knot_spacing=knot_spacing)
+            make_trial(topology, points, result.t, loads[-1], residual_frames=frames, knot_spacing=knot_spacing, **own)
         )
     problem = fit_problem(
         first.model,
@@ -203,8 +210,10 @@ def fit_trials(
 ) -> list[tuple[Result, SubjectFit]]:
     """`fit_subject` of several trials of one subject at once: the segments' masses and centres
     of mass are shared by all the trials (each trial's frames add to the one objective), the
-    dynamics pass's corrections are each trial's own. The trials must share the calibrated
-    model and the segment table. **Returns:** per trial, ``(Result, SubjectFit)``; the
+    dynamics pass's corrections are each trial's own. Each trial keeps its own calibration
+    (segment lengths, and the table's centres of mass on them), moved by the shared changes; the
+    trials must share the segment table's masses, and their lengths agree within
+    `SAME_SUBJECT_LENGTHS`. **Returns:** per trial, ``(Result, SubjectFit)``; the
     `SubjectFit`s share one `FitReport` and the fitted masses."""
     results = list(results)
     if not results:
@@ -216,23 +225,23 @@ def fit_trials(
         report = fit_least_squares(problem, steps=steps or PASS_STEPS, bounds=bounds, progress=progress)
     else:
         report = fit(problem, optimizer=optimizer, steps=steps or 150, bounds=bounds)
-    _, inertia = problem.apply(report.params)
+    inertias = [problem.apply(report.params, i)[1] for i in range(len(results))]  # each trial's table, fitted
     table = results[0].inertia
     names = [b.name for b in results[0].model.topology.bodies]
 
     def segment_mass(i, bodies) -> float:
         return float(sum(np.asarray(i.mass)[names.index(b)] for b in bodies))
 
-    masses = {seg: (segment_mass(table, b), segment_mass(inertia, b)) for seg, b in _SEGMENT_GROUPS.items()}
+    masses = {seg: (segment_mass(table, b), segment_mass(inertias[0], b)) for seg, b in _SEGMENT_GROUPS.items()}
     if "driver_spline" in free:
         before, after = (problem.evaluate(p) for p in (report.start, report.params))  # every trial at once
         return [
             _pass_result(result, problem, report, inertia, trial_loads, masses, i, before[i], after[i])
-            for i, (result, trial_loads) in enumerate(zip(results, loads, strict=True))
+            for i, (result, inertia, trial_loads) in enumerate(zip(results, inertias, loads, strict=True))
         ]
     return [
         _segments_result(result, report, inertia, trial_loads, masses, free)
-        for result, trial_loads in zip(results, loads, strict=True)
+        for result, inertia, trial_loads in zip(results, inertias, loads, strict=True)
     ]
 
 
