@@ -4,7 +4,8 @@ The run's moments at frame ``i`` are a function of that frame's measured coordin
 (through the drivers ``θ_i = φ(x_i)``, the projection onto ``Φ(q, θ_i) = 0`` and its implicit
 derivative, `gaitjax.fitting.projection.project`), of the spline derivatives ``ẋ_i``, ``ẍ_i``
 of the measured coordinates (projected mass-orthogonally), of the frame's load moments and of
-the segments' masses and centres of mass. One compiled per-frame program (`TANGENTS`) returns
+the segments' masses and centres of mass. One compiled per-frame program (`TANGENTS`, in
+`gaitjax.uncertainty.tangents`) returns
 the moments' tangents along given directions of ``(x_i, ẋ_i, ẍ_i)`` (`jax.linearize` once,
 `vmap`ped over the directions) and their Jacobian with respect to the loads' moments and the
 segment parameters (the inverse dynamics alone: the projection's metric is held, as in
@@ -30,63 +31,22 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import programs
-from ..dynamics import BodyInertia, InverseDynamics
-from ..dynamics.inverse import dynamics_frame
-from ..dynamics.projection import projection_frame
-from ..fitting.projection import project
-from ..kinematics.constraints import driver_values
+from ..dynamics import InverseDynamics
 from ..kinematics.measure import measured_coordinates, stack_points
 from ..kinematics.solve import resolve_method
 from ..pipeline.ground import ground_loads
-from ..programs import FrameProgram
 from ..signal import butterworth_lowpass
 from ..signal.spline import interpolate
 from ..signal.whiteness import varying
 from .montecarlo import hip_methods, nominal_columns
 from .noise import NoiseModel
 from .result import Z90, Uncertainty, moment_columns
+from .tangents import TANGENTS
 
 __all__ = ["MARKER_DIRECTIONS", "TANGENTS", "linearized"]
 
 #: Filtered white-noise tangents that estimate the marker noise's variance.
 MARKER_DIRECTIONS = 16
-
-
-def _tangent_frame(consts, frame, *, method: str, tol: float, max_iter: int):
-    """One frame: the moments' outputs ``(λ, reaction forces, reaction moments, base force,
-    base moment)``, their tangents along the `(K, n)` directions of ``(x, ẋ, ẍ)``, and their
-    Jacobian with respect to the flat ``(load moments, masses, centres of mass)``."""
-    model, inertia, gravity = consts
-    x, q0, xd, xdd, t, loads, dx, dxd, dxdd = frame
-
-    def moments(x, xd, xdd):
-        q, _ = project(model, driver_values(model, x), q0, method, tol, max_iter)
-        qd, qdd = projection_frame(model, inertia, q, xd, xdd, t, method=method)[:2]
-        return q, qd, qdd, _outputs(dynamics_frame(model, inertia, loads, gravity, q, qd, qdd, method=method))
-
-    (q, qd, qdd, primal), linear = jax.linearize(moments, x, xd, xdd)
-    kinematic = jax.vmap(lambda a, b, c: linear(a, b, c)[3])(dx, dxd, dxdd)
-    L, B = loads.moment.shape[0], inertia.mass.shape[0]
-    safe = jnp.where(inertia.mass > 0, inertia.mass, 1.0)
-
-    def segments(z):
-        moment, mass, com = z[: 3 * L].reshape(L, 3), z[3 * L : 3 * L + B], z[3 * L + B :].reshape(B, 3)
-        scaled = BodyInertia(mass, com, inertia.inertia * jnp.where(inertia.mass > 0, mass / safe, 1.0)[:, None, None])
-        frame_loads = replace(loads, moment=moment)
-        return _outputs(dynamics_frame(model, scaled, frame_loads, gravity, q, qd, qdd, method=method))
-
-    z = jnp.concatenate([loads.moment.ravel(), inertia.mass, inertia.com.ravel()])
-    _, linear_z = jax.linearize(segments, z)
-    jacobian = jax.vmap(linear_z)(jnp.eye(z.shape[0]))
-    return (*primal, *kinematic, *jacobian)
-
-
-def _outputs(out):
-    lam, _, _, _, rf, rm, bf, bm = out
-    return lam, rf, rm, bf, bm
-
-
-TANGENTS = FrameProgram("moment_tangents", _tangent_frame)
 
 
 def _columns(result, lam, rf, rm, bf, bm) -> np.ndarray:
