@@ -22,7 +22,14 @@ def pytest_configure(config):
     ``cache_dir()/xla``, so that the next run of the suite starts warm; a temporary one when the
     program cache is off): a program compiled once — the fitting objectives' gradients, say,
     which notebook 03 shows again — is loaded, not compiled, everywhere else. Entries are keyed
-    by the program and the JAX version, so a stale one is never found."""
+    by the program and the JAX version, so a stale one is never found. Every compile is kept,
+    not only those over JAX's default second: the tests' many small programs (their fixtures'
+    jitted motions, the finite-difference residuals) cost the fast tier 3 min 18 s after an
+    edit to gaitjax/io compiled again, 2 min 32 s loaded (2026-12-23, a 2-core AMD EPYC)."""
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+    jax.config.update(
+        "jax_persistent_cache_min_compile_time_secs", float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"])
+    )
     if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
         root = programs.cache_dir()
         if root is None:
