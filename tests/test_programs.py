@@ -8,6 +8,7 @@ import shutil
 import subprocess
 import sys
 import textwrap
+import uuid
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -207,13 +208,23 @@ def test_an_unwritable_cache_warns_and_the_run_is_normal(tmp_path):
     np.testing.assert_array_equal(run["moment"], off["moment"])
 
 
-def test_entries_of_another_version_are_not_found(tmp_path, monkeypatch):
+@pytest.fixture
+def unseen_by_jax(monkeypatch):
+    """This session's probe programs, under names of their own: the suite keeps every compile in
+    JAX's persistent cache (conftest.py), which would serve an earlier run's probes, and gaitjax
+    stores no entry for an executable JAX's cache served (as a test above checks)."""
+    environment = f"{programs._environment()} {uuid.uuid4()}"
+    monkeypatch.setattr(programs, "_ENVIRONMENT", environment)
+    return environment
+
+
+def test_entries_of_another_version_are_not_found(tmp_path, monkeypatch, unseen_by_jax):
     """The entry's name digests gaitjax's source and JAX's version: a change of either makes
     another name, so an old entry is never loaded for new code."""
     monkeypatch.setenv("GAITJAX_CACHE_DIR", str(tmp_path))
     program = programs.FrameProgram("probe", lambda c, f: (c * f,))
     program(np.ones(3), np.ones((5, 3)))
-    monkeypatch.setattr(programs, "_ENVIRONMENT", "another gaitjax or JAX")
+    monkeypatch.setattr(programs, "_ENVIRONMENT", f"another gaitjax or JAX, {unseen_by_jax}")
     program.executables.clear()
     program(np.ones(3), np.ones((5, 3)))
     assert len(list((tmp_path / "programs").iterdir())) == 2
@@ -275,7 +286,7 @@ def test_digests_asked_for_by_many_threads_at_once_are_those_of_one(monkeypatch)
         assert together == alone * 4
 
 
-def test_the_cache_keeps_to_its_size_by_dropping_the_least_recently_used(tmp_path, monkeypatch):
+def test_the_cache_keeps_to_its_size_by_dropping_the_least_recently_used(tmp_path, monkeypatch, unseen_by_jax):
     monkeypatch.setenv("GAITJAX_CACHE_DIR", str(tmp_path))
     entries = tmp_path / "programs"
     program = programs.FrameProgram("probe_pruned", lambda c, f: (c * f,))
@@ -345,7 +356,7 @@ def _moments(s: _Scaled, w):
     return {"sum": jnp.sum(w * s.x**s.power)}, _Scaled(s.x * w, s.power)
 
 
-def test_a_whole_program_is_stored_with_its_output_structure_and_loaded(tmp_path, monkeypatch):
+def test_a_whole_program_is_stored_with_its_output_structure_and_loaded(tmp_path, monkeypatch, unseen_by_jax):
     """`Program` (the fitting objective's form): compiled once per argument structure; after the
     process forgets it, loaded from the cache with its output pytree, not traced or compiled;
     other static data makes another program; inside a trace it is the plain function."""
