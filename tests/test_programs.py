@@ -210,7 +210,7 @@ def test_an_unwritable_cache_warns_and_the_run_is_normal(tmp_path):
 
 @pytest.fixture
 def unseen_by_jax(monkeypatch):
-    """This session's probe programs, under names of their own: the suite keeps every compile in
+    """This run's probe programs, under names of their own: the suite keeps every compile in
     JAX's persistent cache (conftest.py), which would serve an earlier run's probes, and gaitjax
     stores no entry for an executable JAX's cache served (as a test above checks)."""
     environment = f"{programs._environment()} {uuid.uuid4()}"
