@@ -31,6 +31,8 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from .suite import machine  # noqa: E402
+
 WINDOW = (0.75, 1.25)
 
 _RRA = """
@@ -130,8 +132,6 @@ def main(argv=None) -> int:
     parser.add_argument("--skip-rra", action="store_true")
     parser.add_argument("--out", type=Path, help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
-    from .suite import machine
-
     here = machine()
     out = {
         "run": {

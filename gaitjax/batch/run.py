@@ -206,17 +206,26 @@ def analyze_subject(specs: tuple[TrialSpec, ...], out: str, *, plots: bool = Fal
             for name, (result, how) in zip(fitted, pairs, strict=True):
                 results[name], fits[name] = result, how
             _write_text(segments, pairs[0][1].segments_toml())
-    seconds = (time.perf_counter() - start) / len(specs)
+    share = (time.perf_counter() - start) / len(specs)  # each row: its share of the analyses and the fit
     for spec in specs:
         if spec.name in rows:
             continue
+        begun = time.perf_counter()
         try:
             result = moment_uncertainty(results[spec.name], spec.uncertainty, samples=spec.samples)
             inputs = input_digest(spec, fitted_with=specs)
             fit, failed = fits.get(spec.name), error if spec.name in fitted else ""
             note = notes.get(spec.name, "")
             rows[spec.name] = _write(
-                spec, result, out, inputs=inputs, plots=plots, seconds=seconds, fit=fit, error=failed, note=note
+                spec,
+                result,
+                out,
+                inputs=inputs,
+                plots=plots,
+                start=begun - share,
+                fit=fit,
+                error=failed,
+                note=note,
             )
         except Exception as e:  # noqa: BLE001
             rows[spec.name] = _failed(spec, e, start)
@@ -230,21 +239,20 @@ def _write(
     *,
     inputs: str,
     plots: bool,
-    start: float | None = None,
-    seconds: float = 0.0,
+    start: float,
     fit=None,
     error: str = "",
     note: str = "",
 ) -> dict:
     """Write `result` (and its `fit`) into ``out/<subject>/<trial>/`` with its ``status.json``;
-    its row (``failed`` with `error` when one is given; `note` in its error column otherwise)."""
+    its row (``failed`` with `error` when one is given; `note` in its error column otherwise;
+    its seconds since `start`)."""
     row = {}
 
     def status(folder: Path) -> dict[str, str]:
         summary = json.loads((folder / "summary.json").read_text())
-        took = time.perf_counter() - start if start is not None else seconds
         state = "failed" if error else summary.get("status", "ok")
-        row.update(_row(spec, state, error or note, summary, seconds=took, inputs=inputs))
+        row.update(_row(spec, state, error or note, summary, seconds=time.perf_counter() - start, inputs=inputs))
         row["plots"] = plots
         return {STATUS_FILE: json.dumps(row, indent=1)}
 

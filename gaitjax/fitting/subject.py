@@ -36,6 +36,7 @@ __all__ = [
     "FIT_KINDS",
     "PASS_BOUNDS",
     "PASS_WEIGHTS",
+    "SAME_SUBJECT_LENGTHS",
     "SUBJECT_BOUNDS",
     "SUBJECT_PRIOR",
     "SubjectFit",
@@ -128,11 +129,10 @@ def _problem(results, free, knot_spacing: float):
     for result in results:
         if result.subject.get("model") != "whole-body":
             raise ValueError("fit_subject fits the whole-body model's segments; a result is not whole-body")
-        lengths = np.asarray(result.model.lengths) / np.asarray(first.model.lengths)
         same = (
             result.model.topology.slot_names == first.model.topology.slot_names
             and np.allclose(result.inertia.mass, first.inertia.mass)
-            and np.all(np.abs(lengths - 1) <= SAME_SUBJECT_LENGTHS)
+            and np.all(np.abs(np.asarray(result.model.lengths) / first.model.lengths - 1) <= SAME_SUBJECT_LENGTHS)
         )
         if not same:
             raise ValueError(
