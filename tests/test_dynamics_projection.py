@@ -11,8 +11,10 @@ import scipy.linalg
 
 import gaitjax  # noqa: F401
 from gaitjax.dynamics import BodyInertia, inverse_dynamics, mass_matrix, mass_orthogonal_kinematics
+from gaitjax.dynamics.projection import projection_frame
 from gaitjax.kinematics import Kinematics, gamma, phi_q
 from gaitjax.kinematics.constraints import coordinate_scales
+from gaitjax.testing import models
 from gaitjax.testing.models import humanoid, smooth_motion
 from gaitjax.testing.oracle import exact_kinematics, random_inertia
 
@@ -99,3 +101,58 @@ def test_bad_input_is_named(case):
     massless = BodyInertia(0.0 * inertia.mass, inertia.com, 0.0 * inertia.inertia)  # no metric at all
     with pytest.raises(ValueError, match=r"projection failed at frames 0–3 \(a singular metric"):
         mass_orthogonal_kinematics(tree.model, massless, kin, kin)
+
+
+@pytest.mark.parametrize("model", ["double_pendulum", pytest.param("humanoid", marks=pytest.mark.slow)])
+def test_derivatives_of_the_tree_path(model):
+    """The tree path differentiates ``q̇``, ``q̈`` through the projection's optimality
+    conditions, not through its basis: along random directions of every input (lengths,
+    angles, masses, centres of mass, inertia tensors, ``q`` along the rigid-body rows' null
+    space (`body_mass` holds the body frames' Gram matrices there), the reference), its
+    tangents equal central differences and the dense path's (autodiff through Cholesky
+    factors), and its gradients (the same rule, transposed) equal the dense path's."""
+    tree = getattr(models, model)()
+    t = np.array([0.2, 0.3])
+    kin = exact_kinematics(tree, smooth_motion(tree, seed=4, amplitude=0.5), t)
+    inertia = random_inertia(tree.topology, seed=2)
+    rng = np.random.default_rng(7)
+
+    def like(x, size):
+        return jax.tree_util.tree_map(lambda a: jnp.asarray(size * rng.standard_normal(np.shape(a))), x)
+
+    def frame(method):  # inertia tensors are symmetric: the function of their symmetric part
+        def f(model, i, *a):
+            i = BodyInertia(i.mass, i.com, 0.5 * (i.inertia + jnp.swapaxes(i.inertia, 1, 2)))
+            return projection_frame(model, i, *a, t[1], method=method)[:2]
+
+        return jax.jit(f)
+
+    tree_frame, dense_frame = frame("tree"), frame("dense")
+
+    symmetric = like(inertia.inertia, 1e-3)
+    n = tree.topology.n_coordinates
+    rigid = np.asarray(phi_q(tree.model, lambda s: jnp.zeros(tree.topology.n_dof), kin.q[1], t[1]))
+    along = scipy.linalg.null_space(rigid[: len(tree.topology.dot_rows)])
+    reference = (kin.qd[1] + 0.3 * rng.standard_normal(n), kin.qdd[1] + 5.0 * rng.standard_normal(n))
+    args = (tree.model, inertia, kin.q[1], *reference)
+    tangents = (
+        like(tree.model, 1e-2),
+        BodyInertia(like(inertia.mass, 0.1), like(inertia.com, 1e-2), symmetric + jnp.swapaxes(symmetric, 1, 2)),
+        jnp.asarray(along @ rng.standard_normal(along.shape[1])),
+        like(args[3], 1.0),
+        like(args[4], 10.0),
+    )
+    _, tree_tangents = jax.jvp(tree_frame, args, tangents)
+    _, dense_tangents = jax.jvp(dense_frame, args, tangents)
+    h = 1e-6
+    plus, minus = (
+        tree_frame(*jax.tree_util.tree_map(lambda a, d, s=s: a + s * h * d, args, tangents)) for s in (1.0, -1.0)
+    )
+    for ours, dense, p, m in zip(tree_tangents, dense_tangents, plus, minus, strict=True):
+        scale = np.abs(np.asarray(dense)).max()
+        np.testing.assert_allclose(ours, dense, atol=1e-7 * scale)
+        np.testing.assert_allclose(ours, (p - m) / (2 * h), atol=1e-6 * scale)
+    cotangents = (jnp.asarray(rng.standard_normal(n)), jnp.asarray(rng.standard_normal(n)))
+    grads = [jax.vjp(f, *args)[1](cotangents) for f in (tree_frame, dense_frame)]
+    for ours, dense in zip(*(jax.tree_util.tree_leaves(g) for g in grads), strict=True):
+        np.testing.assert_allclose(ours, dense, atol=1e-7 * np.abs(np.asarray(dense)).max())

@@ -43,7 +43,15 @@ from ..kinematics import Kinematics
 from ..kinematics.checks import CHECK_TOL, Check, backward_error, enforce, singularity_checks
 from ..kinematics.constraints import coordinate_scales, driver_values, gamma, no_motion, phi, phi_q, row_scales
 from ..kinematics.measure import frame_ranges
-from ..kinematics.solve import cholesky, cholesky_solve, dense_singularity, linear_solver, resolve_method
+from ..kinematics.solve import (
+    cholesky,
+    cholesky_solve,
+    dense_singularity,
+    linear_solver,
+    resolve_method,
+    tree_solve_transposed,
+    tree_structure,
+)
 from ..model import Model
 from ..programs import FrameProgram, chunk_by_method
 from .inertia import BodyInertia
@@ -120,37 +128,48 @@ def _dense_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
     )
 
 
-def _tree_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
-    """One frame through the driver rates (module docstring): the projected ``q̇``, ``q̈`` and
-    the checks (see `projection_frame`)."""
+def _metric(model: Model, inertia: BodyInertia, q):
+    """``V ↦ W V`` for `(n, k)` columns ``V``, ``W = M(q) + ε C⁻²`` applied body by body."""
+    topo = model.topology
+    n = topo.n_coordinates
+    c2 = jnp.concatenate([coordinate_scales(model) ** 2, jnp.zeros(1)])  # the zero slot: weight 0
+    blocks, trace = [], 0.0
+    for _, slots, Mb in body_mass_matrices(model, inertia, q).values():
+        idx = (3 * slots[:, :, None] + np.arange(3)).reshape(slots.shape[0], -1)  # (nb, 3S) coordinates
+        blocks.append((np.where(slots.repeat(3, axis=1) == topo.zero, n, idx), Mb))  # the zero slot: dropped
+        trace = trace + jnp.sum(jnp.diagonal(Mb, axis1=1, axis2=2) * c2[blocks[-1][0]])
+
+    def apply(V):
+        WV = jnp.zeros_like(V)
+        for idx, Mb in blocks:
+            Vb = jnp.concatenate([V, jnp.zeros((1, V.shape[1]), V.dtype)])[idx]
+            WV = WV + jnp.zeros((n + 1, V.shape[1]), V.dtype).at[idx].add(jnp.einsum("bij,bjk->bik", Mb, Vb))[:n]
+        return WV + 1e-9 * trace / n * V / c2[:n, None]
+
+    return apply
+
+
+def _tree_solution(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
+    """The tree path's outputs (see `projection_frame`) and ``kkt(r_N, b)``: the solution of
+    ``W x + Φᴿ_qᵀ μ = r``, ``Φᴿ_q x = b`` given ``r_N = Nᵀ r``."""
     topo = model.topology
     rows, n = len(topo.dot_rows), topo.n_coordinates
     theta = driver_values(model, q)
-    motion = lambda s: theta  # noqa: E731  (the drivers held where q has them: Φ_q square at q)
-    factor, solve, error = linear_solver(model, motion, "tree")
+    factor, solve, error = linear_solver(model, lambda s: theta, "tree")  # the drivers held: Φ_q square
     _, fac = factor(q, t)
     N = jax.vmap(lambda e: solve(fac, e), out_axes=1)(jnp.eye(n)[rows:])  # (n, n_dof): Φ_q N = [0; I]
-    mats = body_mass_matrices(model, inertia, q).values()
-    c2 = jnp.concatenate([coordinate_scales(model) ** 2, jnp.zeros(1)])  # the zero slot: weight 0
-    WN, trace = jnp.zeros_like(N), 0.0
-    for _, slots, Mb in mats:  # M N and tr(C M C), body by body
-        idx = (3 * slots[:, :, None] + np.arange(3)).reshape(slots.shape[0], -1)  # (nb, 3S) coordinates
-        idx = np.where(slots.repeat(3, axis=1) == topo.zero, n, idx)  # the zero slot: dropped
-        Nb = jnp.concatenate([N, jnp.zeros((1, N.shape[1]))])[idx]
-        WN = WN + jnp.zeros((n + 1, N.shape[1])).at[idx].add(jnp.einsum("bij,bjk->bik", Mb, Nb))[:n]
-        trace = trace + jnp.sum(jnp.diagonal(Mb, axis1=1, axis2=2) * c2[idx])
-    WN = WN + 1e-9 * trace / n * N / c2[:n, None]
+    WN = _metric(model, inertia, q)(N)
     gram = cholesky(N.T @ WN)
-
-    def project(x_ref, b):
-        x0 = solve(fac, jnp.concatenate([b, jnp.zeros(n - rows)]))
-        return x0 + N @ cholesky_solve(gram, WN.T @ (x_ref - x0))
-
-    qd = project(qd_ref, jnp.zeros(rows))
-    g = gamma(model, motion, q, qd, t)[:rows]
-    qdd = project(qdd_ref, g)
     zero = jnp.zeros(n - rows)
-    return (
+
+    def kkt(r_N, b):
+        x0 = solve(fac, jnp.concatenate([b, zero]))
+        return x0 + N @ cholesky_solve(gram, r_N - WN.T @ x0)
+
+    qd = kkt(WN.T @ qd_ref, jnp.zeros(rows))
+    g = gamma(model, no_motion(topo), q, qd, t)[:rows]
+    qdd = kkt(WN.T @ qdd_ref, g)
+    out = (
         qd,
         qdd,
         _rigid_error(model, q, t),
@@ -158,6 +177,50 @@ def _tree_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
         error(fac, qdd, jnp.concatenate([g, zero]), rows),
         fac.pivot,
     )
+    return out, kkt, N, fac
+
+
+@jax.custom_jvp
+def _tree_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t):
+    """One frame through the driver rates (module docstring): the projected ``q̇``, ``q̈`` and
+    the checks (see `projection_frame`), with `_tree_frame_jvp`'s derivatives."""
+    return _tree_solution(model, inertia, q, qd_ref, qdd_ref, t)[0]
+
+
+@_tree_frame.defjvp
+def _tree_frame_jvp(primals, tangents):
+    """Tangents of ``q̇``, ``q̈`` by the projection's own optimality conditions,
+    ``W x + Φᴿ_qᵀ μ = W x*``, ``Φᴿ_q x = b``: differentiated, they are the same system,
+
+        W δx + Φᴿ_qᵀ δμ = W δx* + δW (x* − x) − δΦᴿ_qᵀ μ,   Φᴿ_q δx = δb − δΦᴿ_q x,
+
+    solved with the frame's own factors (the basis ``N`` is not differentiated; the checks have
+    no derivative). ``μ`` from ``Φ_qᵀ [μ; 0] = W (x* − x)``."""
+    model, inertia, q, qd_ref, qdd_ref, t = primals
+    d_model, d_inertia, dq, dqd_ref, dqdd_ref, _ = tangents  # nothing here depends on t
+    topo = model.topology
+    rows = len(topo.dot_rows)
+    out, kkt, N, fac = _tree_solution(model, inertia, q, qd_ref, qdd_ref, t)
+    qd, qdd = out[:2]
+    metric = _metric(model, inertia, q)
+
+    def rigid(m, qq):
+        return phi(m, no_motion(topo), qq, t)[:rows]
+
+    def system(x, x_ref, dx_ref):
+        """``Nᵀ r`` and ``−δΦᴿ_q x`` of the differentiated system."""
+        dev = (x_ref - x)[:, None]
+        mu = tree_solve_transposed(topo, tree_structure(topo), fac.inverse, metric(dev)[:, 0])[:rows]
+        _, dW = jax.jvp(lambda m, i, a: _metric(m, i, a)(dev)[:, 0], (model, inertia, q), (d_model, d_inertia, dq))
+        _, dA_mu = jax.jvp(lambda m, qq: jax.grad(lambda a: mu @ rigid(m, a))(qq), (model, q), (d_model, dq))
+        _, dA_x = jax.jvp(lambda m, qq: jax.jvp(lambda a: rigid(m, a), (qq,), (x,))[1], (model, q), (d_model, dq))
+        return N.T @ (metric(dx_ref[:, None])[:, 0] + dW - dA_mu), -dA_x
+
+    dqd = kkt(*system(qd, qd_ref, dqd_ref))
+    _, dg = jax.jvp(lambda m, qq, v: gamma(m, no_motion(topo), qq, v, t)[:rows], (model, q, qd), (d_model, dq, dqd))
+    r_N, c = system(qdd, qdd_ref, dqdd_ref)
+    dqdd = kkt(r_N, dg + c)
+    return out, (dqd, dqdd, *(jnp.zeros_like(o) for o in out[2:]))
 
 
 def projection_frame(model: Model, inertia: BodyInertia, q, qd_ref, qdd_ref, t, *, method: str):
