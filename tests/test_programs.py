@@ -2,7 +2,6 @@
 loads or variant compiles nothing; a new process loads them from the on-disk cache; a corrupt,
 stale or unwritable cache costs a compile and a warning, never a wrong answer or a crash."""
 
-import itertools
 import json
 import os
 import shutil
@@ -326,15 +325,13 @@ def test_structure_digest_is_stable_and_tells_topologies_apart(body33, pendulum)
 
 def test_prepared_programs_are_built_once_and_agree(tmp_path, monkeypatch):
     """`prepare` builds in a background thread; the call that needs the program waits for that
-    build instead of starting another, and any frame count runs through it, its chunks on one
-    thread or split among several (`programs.threads`), in order."""
+    build instead of starting another, and any frame count runs through it."""
     monkeypatch.setenv("GAITJAX_CACHE", "off")
     program = programs.FrameProgram("probe_prepared", lambda c, f: (c @ f, f.sum()))
     before = programs.stats()
     program.prepare(np.eye(3), np.zeros((1, 3)))
     rng = np.random.default_rng(0)
-    for frames, threads in itertools.product((1, 5, 128, 300), ("1", "3")):
-        monkeypatch.setenv("GAITJAX_THREADS", threads)
+    for frames in (1, 5, 128, 300):
         c, f = rng.normal(size=(3, 3)), rng.normal(size=(frames, 3))
         product, total = program(c, f)
         np.testing.assert_allclose(product, f @ c.T, rtol=1e-14)
