@@ -176,7 +176,7 @@ def _with_uncertainty(result, args: argparse.Namespace, start: float):
     from gaitjax.uncertainty import moment_uncertainty
 
     _progress(start)(f"uncertainty_{args.uncertainty}")
-    result = moment_uncertainty(result, args.uncertainty, samples=args.samples)
+    result = moment_uncertainty(result, args.uncertainty, samples=args.samples, noise=_noise(args))
     u = result.uncertainty
     side = result.sides[0]
     shown = []
@@ -187,6 +187,35 @@ def _with_uncertainty(result, args: argparse.Namespace, start: float):
         shown.append(f"{name} {rms:.2f} N·m ({u.dominant()[name]})")
     print(f"uncertainty ({u.method}), RMS SD and its largest source: " + ", ".join(shown))
     return result
+
+
+def _noise_flag(name: str) -> str:
+    """The flag of a noise option: ``--marker-sd`` (mm) for ``marker_sd_mm``."""
+    return "--" + name.removesuffix("_mm").replace("_", "-")
+
+
+def _check_noise(args: argparse.Namespace) -> None:
+    """Refuse noise flags without ``--uncertainty``, and values `noise_model` refuses."""
+    from gaitjax.uncertainty.noise import NOISE_OPTIONS, noise_model
+
+    for name in NOISE_OPTIONS:
+        value = getattr(args, name, None)
+        if value is None:
+            continue
+        if args.uncertainty == "off":
+            source = "sets a source of the moments' uncertainty"
+            raise ValueError(f"{_noise_flag(name)} {source}: add --uncertainty linear or montecarlo")
+        try:
+            noise_model(**{name: value})
+        except ValueError as e:
+            raise ValueError(f"{_noise_flag(name)}: {e}") from None
+
+
+def _noise(args: argparse.Namespace):
+    """The `NoiseModel` of the noise flags (``--marker-sd`` …), defaults where not given."""
+    from gaitjax.uncertainty.noise import NOISE_OPTIONS, noise_model
+
+    return noise_model(**{name: getattr(args, name, None) for name in NOISE_OPTIONS})
 
 
 def _print_warnings(result) -> None:
@@ -223,8 +252,9 @@ def _analyze(args: argparse.Namespace) -> int:
     from gaitjax.programs import wait_for_builds
     from gaitjax.report import check_output, preload_plotting, write_outputs
 
-    try:  # before any work: a folder that cannot be written loses nothing
+    try:  # before any work: a folder that cannot be written, or options that cannot run, lose nothing
         check_output(args.out)
+        _check_noise(args)
     except ValueError as e:
         print(f"gaitjax {args.command}: {e}", file=sys.stderr)
         return 2
@@ -511,6 +541,11 @@ def _analyze_arguments(parser: argparse.ArgumentParser) -> None:
         "'montecarlo' (--samples perturbed trials through the same programs); default off",
     )
     parser.add_argument("--samples", type=int, default=100, help="Monte Carlo samples of --uncertainty montecarlo")
+    from gaitjax.uncertainty.noise import NOISE_OPTIONS
+
+    for name, what in NOISE_OPTIONS.items():
+        metavar = "MM" if name.endswith("_mm") else "CV"
+        parser.add_argument(_noise_flag(name), dest=name, type=float, metavar=metavar, help=what)
     parser.add_argument(
         "--program-cache",
         metavar="DIR|off",

@@ -111,6 +111,12 @@ def _write(tmp_path, text: str) -> Path:
         (('cutoff = "residual"', 'cutoff = "residual"\nup = "x"'), r"up must be one of \('y', 'z'\)"),
         (('cutoff = "residual"', 'cutoff = "residual"\nuncertainty = "bootstrap"'), r"uncertainty must be one of"),
         (('cutoff = "residual"', 'cutoff = "residual"\nsamples = 1'), r"samples must be at least 2"),
+        (('cutoff = "residual"', 'cutoff = "residual"\ncop_sd_mm = 5.0'), r"cop_sd_mm sets a source .* uncertainty ="),
+        (
+            ('cutoff = "residual"', 'cutoff = "residual"\nuncertainty = "linear"\nmarker_sd_mm = -1.0'),
+            r"marker_sd_mm\): marker_sd_mm must be a finite number ≥ 0",
+        ),
+        (('cutoff = "residual"', 'cutoff = "residual"\nmass_cv = "high"'), r"mass_cv must be a number"),
         (("mass = 80.0", 'mass = 80.0\nfit = "all"'), r"line 20 \(\[subjects.S02\] fit\): fit must be one of"),
         (("mass = 70.0", 'mass = 70.0\nfit = "motion"'), r"line 35 .*subject 'S03'.s fit needs the whole-body model"),
     ],
@@ -148,6 +154,7 @@ def test_the_inputs_digest_changes_with_every_input(study, tmp_path):
         batch.input_digest(replace(spec, cutoff=6.0)),
         batch.input_digest(replace(spec, model="lower-body")),
         batch.input_digest(replace(spec, uncertainty="linear")),
+        batch.input_digest(replace(spec, uncertainty="linear", noise=(("cop_sd_mm", 5.0),))),
     ]
     trc = tmp_path / "subject01_walk1.trc"
     trc.write_text(trc.read_text().replace("\t617.247620\t", "\t617.247621\t", 1))

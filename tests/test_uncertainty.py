@@ -29,7 +29,15 @@ from gaitjax.cli import main
 from gaitjax.examples.isb import SEGMENTS, isb_running
 from gaitjax.pipeline import analyze_sagittal
 from gaitjax.report import write_outputs
-from gaitjax.uncertainty import SOURCES, Z90, NoiseModel, linearized, moment_uncertainty, monte_carlo
+from gaitjax.uncertainty import (
+    SOURCES,
+    Z90,
+    NoiseModel,
+    linearized,
+    moment_uncertainty,
+    monte_carlo,
+    noise_model,
+)
 
 CUTOFF = 11.42  # Hz
 NOISE = NoiseModel(marker_sd=1e-3)
@@ -237,12 +245,46 @@ def test_cli_uncertainty(tmp_path):
     out = tmp_path / "isb"
     assert (
         main(
-            ["analyze", "--example", "isb-running", "--uncertainty", "montecarlo", "--samples", "10", "--out", str(out)]
+            [
+                "analyze",
+                "--example",
+                "isb-running",
+                "--uncertainty",
+                "montecarlo",
+                "--samples",
+                "10",
+                "--cop-sd",
+                "6",
+                "--out",
+                str(out),
+            ]
         )
         == 0
     )
     assert (out / "moments_uncertainty.csv").is_file()
-    assert json.loads((out / "summary.json").read_text())["uncertainty"]["stats"]["samples"] == 10
+    summary = json.loads((out / "summary.json").read_text())["uncertainty"]
+    assert summary["stats"]["samples"] == 10 and summary["noise_model"]["cop_sd_m"] == 0.006
+
+
+def test_noise_options_are_in_the_users_units(tmp_path, capsys):
+    """`noise_model` (the CLI's flags and the manifest's keys): lengths in mm, a hip-centre SD for
+    every estimator, defaults where not given; a negative, infinite or unknown setting, or a
+    flag without ``--uncertainty``, is refused before any work."""
+    hip = {"harrington": 0.01, "bell": 0.01, "score": 0.01}
+    assert noise_model(marker_sd_mm=1.5, hip_centre_sd_mm=10, mass_cv=0.1, com_sd_mm=20, cop_sd_mm=5) == NoiseModel(
+        marker_sd=0.0015, hip_centre_sd=hip, mass_cv=0.1, com_sd=0.02, cop_sd=0.005
+    )
+    assert noise_model() == noise_model(cop_sd_mm=None) == NoiseModel()
+    for bad in (dict(cop_sd_mm=-1.0), dict(com_sd_mm=float("inf")), dict(mass_cv=True)):
+        with pytest.raises(ValueError, match="must be a finite number ≥ 0"):
+            noise_model(**bad)
+    with pytest.raises(ValueError, match="no noise option 'cop_sd'"):
+        noise_model(cop_sd=0.003)
+    assert main(["analyze", "--cop-sd", "5", "--out", str(tmp_path / "a")]) == 2
+    assert "--cop-sd sets a source of the moments' uncertainty: add --uncertainty" in capsys.readouterr().err
+    assert main(["analyze", "--uncertainty", "linear", "--marker-sd", "-1", "--out", str(tmp_path / "a")]) == 2
+    assert "--marker-sd: marker_sd_mm must be a finite number ≥ 0" in capsys.readouterr().err
+    assert not (tmp_path / "a").exists()
 
 
 @pytest.mark.slow

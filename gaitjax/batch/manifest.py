@@ -9,6 +9,8 @@ up = "z"                        # optional: the files' vertical axis, as gaitjax
 units = "mm"                    # optional: for marker files whose header declares none
 uncertainty = "linear"          # optional: "off" (default), "linear" or "montecarlo" (gaitjax.uncertainty)
 samples = 100                   # optional: the Monte Carlo's samples
+cop_sd_mm = 5.0                 # optional: a source of the uncertainty other than its default (also
+                                # marker_sd_mm, hip_centre_sd_mm, mass_cv, com_sd_mm: NOISE_OPTIONS)
 
 [subjects.S01]
 mass = 72.6                     # kg (required)
@@ -38,6 +40,8 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..uncertainty.noise import NOISE_OPTIONS, noise_model
+
 __all__ = ["Manifest", "ManifestError", "TrialSpec", "load_manifest"]
 
 _SUBJECT_KEYS = {
@@ -60,7 +64,7 @@ _TRIAL_KEYS = {
     "units": str,
     "uncertainty": str,
     "samples": int,
-}
+} | dict.fromkeys(NOISE_OPTIONS, float)
 _MODELS = ("whole-body", "lower-body", "sagittal")
 _CUTOFFS = ("auto", "residual", "dynamic")  # gaitjax.pipeline.condition.CUTOFF_METHODS
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
@@ -72,7 +76,8 @@ class ManifestError(ValueError):
 
 @dataclass(frozen=True)
 class TrialSpec:
-    """Everything one trial's analysis needs (paths absolute)."""
+    """Everything one trial's analysis needs (paths absolute); `noise`: the sources of the
+    uncertainty the manifest sets, ``(option, value)`` pairs (`noise_model`'s arguments)."""
 
     subject: str
     trial: str
@@ -90,6 +95,7 @@ class TrialSpec:
     units: str | None = None
     uncertainty: str = "off"
     samples: int = 100
+    noise: tuple[tuple[str, float], ...] = ()
     fit: str = "off"
 
     @property
@@ -176,6 +182,15 @@ def load_manifest(path) -> Manifest:
             ):
                 if trial.get(key, allowed[0]) not in allowed:
                     raise where.error(theader, key, f"{key} must be one of {allowed}, got {trial[key]!r}")
+            noise = tuple((k, float(trial[k])) for k in NOISE_OPTIONS if k in trial)
+            for key, value in noise:
+                try:
+                    noise_model(**{key: value})
+                except ValueError as e:
+                    raise where.error(theader, key, str(e)) from None
+            if noise and trial.get("uncertainty", "off") == "off":
+                message = f'{noise[0][0]} sets a source of the moments\' uncertainty: add uncertainty = "linear"'
+                raise where.error(theader, noise[0][0], message)
             files = {k: _existing(root, spec.get(k), header, k, where) for k in ("static", "segments")}
             files |= {k: _existing(root, trial[k], theader, k, where) for k in ("markers", "forces")}
             marker_map = spec.get("marker_map")
@@ -193,6 +208,7 @@ def load_manifest(path) -> Manifest:
                     height=float(spec["height"]),
                     marker_map=marker_map,
                     fit=spec.get("fit", "off"),
+                    noise=noise,
                     **files,
                     **options,
                 )

@@ -33,7 +33,7 @@ from ..io import check_output_folder, collected_warnings
 from ..pipeline import analyze_trial
 from ..pipeline.inputs import read_lab_files
 from ..report import write_outputs
-from ..uncertainty import moment_uncertainty
+from ..uncertainty import moment_uncertainty, noise_model
 from .cohort import write_cohort
 from .manifest import Manifest, TrialSpec, load_manifest
 
@@ -169,10 +169,15 @@ def analyze_spec(spec: TrialSpec, out: str, *, plots: bool = False) -> dict:
     start = time.perf_counter()
     try:
         inputs = input_digest(spec)
-        result = moment_uncertainty(_analyze(spec), spec.uncertainty, samples=spec.samples)
+        result = _with_uncertainty(_analyze(spec), spec)
         return _write(spec, result, out, inputs=inputs, plots=plots, start=start)
     except Exception as e:  # noqa: BLE001  (`_failed` tells input errors from bugs)
         return _failed(spec, e, start)
+
+
+def _with_uncertainty(result, spec: TrialSpec):
+    """`result` with its moments' uncertainty as `spec` asks (`moment_uncertainty`)."""
+    return moment_uncertainty(result, spec.uncertainty, samples=spec.samples, noise=noise_model(**dict(spec.noise)))
 
 
 def analyze_subject(specs: tuple[TrialSpec, ...], out: str, *, plots: bool = False) -> list[dict]:
@@ -212,7 +217,7 @@ def analyze_subject(specs: tuple[TrialSpec, ...], out: str, *, plots: bool = Fal
             continue
         begun = time.perf_counter()
         try:
-            result = moment_uncertainty(results[spec.name], spec.uncertainty, samples=spec.samples)
+            result = _with_uncertainty(results[spec.name], spec)
             inputs = input_digest(spec, fitted_with=specs)
             fit, failed = fits.get(spec.name), error if spec.name in fitted else ""
             note = notes.get(spec.name, "")
@@ -295,7 +300,7 @@ def input_digest(spec: TrialSpec, fitted_with: tuple[TrialSpec, ...] = ()) -> st
         "subject": {"mass": spec.mass, "height": spec.height},
         "options": {
             k: getattr(spec, k)
-            for k in ("model", "side", "cutoff", "up", "units", "marker_map", "uncertainty", "samples", "fit")
+            for k in ("model", "side", "cutoff", "up", "units", "marker_map", "uncertainty", "samples", "noise", "fit")
         },
         "gaitjax": _version(),
     }

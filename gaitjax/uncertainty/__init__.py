@@ -4,6 +4,7 @@
 result = moment_uncertainty(result, "linear")                     # Result.uncertainty
 u = linearized(result)                                           # first order, by autodiff
 u = monte_carlo(result, NoiseModel(cop_sd=0.005), samples=100)   # through the run's programs
+noise = noise_model(marker_sd_mm=1.5, hip_centre_sd_mm=10)        # the CLI's and manifest's units
 sd, q05, q95 = u.column("knee_r_flexion")
 u.dominant()                                                     # column → the largest source
 ```
@@ -12,7 +13,7 @@ u.dominant()                                                     # column → th
 from .estimate import METHODS, moment_uncertainty
 from .linear import MARKER_DIRECTIONS, linearized
 from .montecarlo import draw, monte_carlo, propagate
-from .noise import HIP_CENTRE_SD, MARKER_SD, SOURCES, NoiseModel
+from .noise import HIP_CENTRE_SD, MARKER_SD, NOISE_OPTIONS, SOURCES, NoiseModel, noise_model
 from .result import Z90, Uncertainty, moment_columns
 
 __all__ = [
@@ -20,6 +21,7 @@ __all__ = [
     "MARKER_DIRECTIONS",
     "MARKER_SD",
     "METHODS",
+    "NOISE_OPTIONS",
     "NoiseModel",
     "SOURCES",
     "Uncertainty",
@@ -29,5 +31,6 @@ __all__ = [
     "moment_columns",
     "moment_uncertainty",
     "monte_carlo",
+    "noise_model",
     "propagate",
 ]

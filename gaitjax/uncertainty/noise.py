@@ -9,7 +9,7 @@ import numpy as np
 
 from ..signal import ResidualAnalysis
 
-__all__ = ["HIP_CENTRE_SD", "MARKER_SD", "NoiseModel", "SOURCES"]
+__all__ = ["HIP_CENTRE_SD", "MARKER_SD", "NOISE_OPTIONS", "NoiseModel", "SOURCES", "noise_model"]
 
 #: The sources, in the order contributions are reported.
 SOURCES = ("markers", "hip_centre", "segments", "cop")
@@ -78,3 +78,42 @@ class NoiseModel:
             "com_sd_m": self.com_sd,
             "cop_sd_m": self.cop_sd,
         }
+
+
+#: A user's settings of the sources (`noise_model`'s arguments; ``gaitjax analyze`` flags with
+#: ``-`` for ``_`` and without the unit, manifest keys as they stand) → what each sets.
+NOISE_OPTIONS = {
+    "marker_sd_mm": "marker noise, mm (SD of each coordinate; default: the residual analysis' estimate)",
+    "hip_centre_sd_mm": "hip-centre error, mm (SD per axis, for every estimator; default: each estimator's, "
+    + ", ".join(f"{k} {1000 * v:g}" for k, v in HIP_CENTRE_SD.items())
+    + ")",
+    "mass_cv": f"segment masses' relative SD (the total held; default {NoiseModel.mass_cv:g})",
+    "com_sd_mm": f"segments' centres of mass, mm (SD per axis; default {1000 * NoiseModel.com_sd:g})",
+    "cop_sd_mm": f"centre-of-pressure offset, mm (SD per floor axis; default {1000 * NoiseModel.cop_sd:g})",
+}
+
+
+def noise_model(**given: float | None) -> NoiseModel:
+    """`NoiseModel()` with the sources a user set (`NOISE_OPTIONS`: lengths in mm; ``None`` or
+    absent: the default). Raises `ValueError` naming an unknown option or a value that is
+    negative or not finite."""
+    values = {}
+    for name, value in given.items():
+        if name not in NOISE_OPTIONS:
+            raise ValueError(f"no noise option {name!r}: choose from {', '.join(NOISE_OPTIONS)}")
+        if value is not None:
+            if isinstance(value, bool) or not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number ≥ 0, got {value!r}")
+            values[name] = float(value)
+    fields = {}
+    if "marker_sd_mm" in values:
+        fields["marker_sd"] = values["marker_sd_mm"] / 1000
+    if "hip_centre_sd_mm" in values:
+        fields["hip_centre_sd"] = dict.fromkeys(HIP_CENTRE_SD, values["hip_centre_sd_mm"] / 1000)
+    if "mass_cv" in values:
+        fields["mass_cv"] = values["mass_cv"]
+    if "com_sd_mm" in values:
+        fields["com_sd"] = values["com_sd_mm"] / 1000
+    if "cop_sd_mm" in values:
+        fields["cop_sd"] = values["cop_sd_mm"] / 1000
+    return NoiseModel(**fields)
