@@ -807,8 +807,8 @@ def _csv_mangled(kind: str, text: bytes) -> st.SearchStrategy[bytes]:
     row, col = st.integers(1, rows), st.integers(1, width - 1)
     unit = st.text("abcdefghijklmnopqrstuvwxyz.", max_size=5).filter(lambda u: u not in ("m", "mm", "cm", "N", "N.m"))
     number = st.sampled_from(["inf", "-inf", "1e30", "-1e30", "1e7"]) | NOT_A_NUMBER.map(
-        lambda x: re.sub('[,"]', "", x) or "x"
-    )
+        lambda x: re.sub('[,"]', "", x).strip() or "x"
+    ).filter(lambda x: not _parses(x, float))  # without its commas and quotes, '0"' is a number
     if kind == "markers":  # one coordinate of three missing
         missing = st.tuples(row, col).map(lambda ij: set_(*ij, ""))
     else:  # a force missing, or a centre of pressure where the foot stands on the plate
