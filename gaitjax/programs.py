@@ -27,7 +27,8 @@ Environment: ``GAITJAX_CACHE_DIR`` moves the cache (default ``$XDG_CACHE_HOME/ga
 ``~/.cache/gaitjax``); ``GAITJAX_CACHE=off`` keeps programs in memory only;
 ``GAITJAX_CACHE_MAX_MB`` bounds its size (default `CACHE_MAX_MB`): after each store, the
 entries used longest ago are deleted until the rest fit (a load marks an entry as used), so the
-entries of older gaitjax or JAX versions age out.
+entries of older gaitjax or JAX versions age out. ``GAITJAX_THREADS`` sets how many threads
+run one call's chunks at once (`threads`).
 
 ```python
 values = FrameProgram("driver_values", per_frame_fn)(consts, frames)   # tuple of (T, …) arrays
@@ -69,6 +70,7 @@ __all__ = [
     "source_closure",
     "stats",
     "structure_digest",
+    "threads",
     "wait_for_builds",
 ]
 
@@ -88,6 +90,20 @@ DENSE_CHUNK = 8
 CACHE_MAX_MB = 500
 
 
+def threads() -> int:
+    """Threads that run one `FrameProgram` call's chunks at once, each on its own run of
+    consecutive chunks (``GAITJAX_THREADS``, default: the machine's cores): XLA runs one
+    chunk's small per-frame operations on one core, and the executables release the GIL.
+    Executables that call JAX's CPU LAPACK kernels (the dense reference paths) run on one
+    thread: two of them at once hang (jaxlib 0.10.2)."""
+    value = os.environ.get("GAITJAX_THREADS") or os.cpu_count() or 1
+    try:
+        return max(1, int(value))
+    except ValueError:
+        _warn_once(f"gaitjax: GAITJAX_THREADS={value!r} is not a number of threads; using 1")
+        return 1
+
+
 def chunk_by_method(options: dict, tree: int = CHUNK) -> int:
     """`tree` frames (default `CHUNK`) for the ``tree`` path, `DENSE_CHUNK` for the ``dense`` one."""
     return DENSE_CHUNK if options.get("method") == "dense" else tree
@@ -98,6 +114,7 @@ _counts = {"compiled": 0, "loaded": 0, "reused": 0}
 _count_lock = threading.Lock()
 _warned: set[str] = set()
 _builders: ThreadPoolExecutor | None = None
+_runners: dict[int, ThreadPoolExecutor] = {}
 
 
 def wait_for_builds(timeout: float | None = None) -> bool:
@@ -308,6 +325,7 @@ class FrameProgram:
         self.name, self.fn = name, fn
         self.chunk_of = chunk if callable(chunk) else (lambda options: chunk)
         self.executables: dict = {}
+        self.threadable: dict = {}
         FrameProgram.instances.append(self)
 
     def _flatten(self, consts, frames, options):
@@ -354,8 +372,25 @@ class FrameProgram:
         pad = -T % size
         if pad:
             f_leaves = [np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]) for x in f_leaves]
-        outs = [run(*consts_dev, *(x[s : s + size] for x in f_leaves)) for s in range(0, T + pad, size)]
-        return tuple(np.concatenate([np.asarray(o[k]) for o in outs])[:T] for k in range(len(outs[0])))
+
+        def chunks(starts):  # every call dispatched before the first result is awaited
+            outs = [run(*consts_dev, *(x[s : s + size] for x in f_leaves)) for s in starts]
+            return [[np.asarray(a) for a in o] for o in outs]
+
+        starts = list(range(0, T + pad, size))
+        parts = min(threads(), len(starts) // 2)  # at least two chunks a thread
+        if parts > 1 and self._threadable(key, run):
+            pool = _runners.get(parts) or _runners.setdefault(parts, ThreadPoolExecutor(parts, "gaitjax-run"))
+            outs = [o for group in pool.map(chunks, np.array_split(starts, parts)) for o in group]
+        else:
+            outs = chunks(starts)
+        return tuple(np.concatenate([o[k] for o in outs])[:T] for k in range(len(outs[0])))
+
+    def _threadable(self, key, run) -> bool:
+        """Whether `run` may run on several threads at once (`threads`): not if it calls LAPACK."""
+        if key not in self.threadable:
+            self.threadable[key] = not _calls_lapack(run)
+        return self.threadable[key]
 
     def _build(self, c_tree, f_tree, signature, options):
         n_consts, size = c_tree.num_leaves, self.chunk_of(options)

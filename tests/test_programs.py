@@ -2,6 +2,7 @@
 loads or variant compiles nothing; a new process loads them from the on-disk cache; a corrupt,
 stale or unwritable cache costs a compile and a warning, never a wrong answer or a crash."""
 
+import itertools
 import json
 import os
 import shutil
@@ -325,20 +326,39 @@ def test_structure_digest_is_stable_and_tells_topologies_apart(body33, pendulum)
 
 def test_prepared_programs_are_built_once_and_agree(tmp_path, monkeypatch):
     """`prepare` builds in a background thread; the call that needs the program waits for that
-    build instead of starting another, and any frame count runs through it."""
+    build instead of starting another, and any frame count runs through it, its chunks on one
+    thread or split among several (`programs.threads`), in order."""
     monkeypatch.setenv("GAITJAX_CACHE", "off")
     program = programs.FrameProgram("probe_prepared", lambda c, f: (c @ f, f.sum()))
     before = programs.stats()
     program.prepare(np.eye(3), np.zeros((1, 3)))
     rng = np.random.default_rng(0)
-    for frames in (1, 5, 128, 300):
+    for frames, threads in itertools.product((1, 5, 128, 300), ("1", "3")):
+        monkeypatch.setenv("GAITJAX_THREADS", threads)
         c, f = rng.normal(size=(3, 3)), rng.normal(size=(frames, 3))
         product, total = program(c, f)
         np.testing.assert_allclose(product, f @ c.T, rtol=1e-14)
         np.testing.assert_allclose(total, f.sum(axis=1), rtol=1e-14)
     assert programs.stats()["compiled"] - before["compiled"] == 1
+    assert list(program.threadable.values()) == [True]
     with pytest.raises(ValueError, match="same number of frames"):
         program(np.eye(3), (np.zeros((4, 3)), np.zeros((5, 3))))
+
+
+def test_programs_calling_lapack_run_on_one_thread(monkeypatch):
+    """An executable calling JAX's CPU LAPACK kernels (here an SVD) keeps its chunks on one
+    thread, whatever `programs.threads` says, and gives the SVD's answer; GAITJAX_THREADS that
+    is not a number is refused with a warning, not an error."""
+    monkeypatch.setenv("GAITJAX_CACHE", "off")
+    monkeypatch.setenv("GAITJAX_THREADS", "2")
+    program = programs.FrameProgram("probe_lapack", lambda c, f: (jnp.linalg.svd(c * f, compute_uv=False),))
+    c, f = np.random.default_rng(1).normal(size=(4, 4)), np.linspace(1.0, 2.0, 200)
+    (values,) = program(c, f)
+    np.testing.assert_allclose(values, f[:, None] * np.linalg.svd(c, compute_uv=False), rtol=1e-13)
+    assert list(program.threadable.values()) == [False]
+    monkeypatch.setenv("GAITJAX_THREADS", "two")
+    with pytest.warns(RuntimeWarning, match="GAITJAX_THREADS='two' is not a number"):
+        assert programs.threads() == 1
 
 
 @dataclass(frozen=True)

@@ -122,8 +122,8 @@ def _tasks(manifest: Manifest) -> list[tuple[TrialSpec, ...]]:
 
 
 def local_client(workers: int):
-    """A Dask client of a local cluster of `workers` processes, one thread each (a trial's
-    compiled programs use the cores themselves); a worker lost twice fails its trial.
+    """A Dask client of a local cluster of `workers` processes, one thread each, whose programs
+    share the cores among them (`gaitjax.programs.threads`); a worker lost twice fails its trial.
     Needs the ``distributed`` extra (``pip install 'gaitjax[distributed]'``)."""
     try:
         import dask
@@ -148,7 +148,7 @@ def local_client(workers: int):
         threads_per_worker=1,
         processes=True,
         dashboard_address=None,
-        env={"OPENBLAS_NUM_THREADS": "1"},
+        env={"OPENBLAS_NUM_THREADS": "1", "GAITJAX_THREADS": str(max(1, (os.cpu_count() or 1) // workers))},
     )
     return Client(cluster)
 
