@@ -67,7 +67,8 @@ def frame_profile_lines(fp: dict, runs: list[dict]) -> list[str]:
     lines += [
         f"| **sum** | | | **{total:.0f}** |",
         "",
-        f"The sum against the whole program's {', '.join(f'{m:.0f}' for m in measured)} µs/frame (table above): "
+        f"The sum (each piece on one thread) against the whole program's "
+        f"{', '.join(f'{m:.0f}' for m in measured)} µs/frame (table above, on every core): "
         f"the factorizations are {factor * (n + 1) / total:.0%} of it, the substitutions "
         f"{sub * (n + 2) / total:.0%}.",
     ]
@@ -127,7 +128,8 @@ def markdown(res: dict, previous: str = "") -> str:
         "free base; 138 natural coordinates), synthetic gait-like motion at 100 Hz with 5 mm noise. "
         "Consistency = Newton–Raphson projection + velocities + accelerations (`consistent_kinematics`); "
         "ID = `inverse_dynamics` (multipliers, driver moments, every reaction, base residual; tree path). "
-        "Times are µs per frame, median (min–max) of whole-trial calls after compilation. Compile = first "
+        "Times are µs per frame, median (min–max) of whole-trial calls after compilation, a call's chunks on "
+        "every core (`gaitjax.programs.threads`). Compile = first "
         "call − median steady call. Peak = the process's peak RSS (each row is its own process).",
         "",
         "| frames | XLA flags | consistency µs/frame | compile s | mass-orthogonal q̇, q̈ µs/frame | compile s "
