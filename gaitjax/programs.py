@@ -50,6 +50,7 @@ import pickle
 import platform
 import threading
 import warnings
+import weakref
 from concurrent.futures import Future, ThreadPoolExecutor, wait
 from pathlib import Path
 from typing import Callable
@@ -115,6 +116,7 @@ _count_lock = threading.Lock()
 _warned: set[str] = set()
 _builders: ThreadPoolExecutor | None = None
 _runners: dict[int, ThreadPoolExecutor] = {}
+_lapack_calls: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # executable → calls LAPACK
 
 
 def wait_for_builds(timeout: float | None = None) -> bool:
@@ -389,7 +391,7 @@ class FrameProgram:
     def _threadable(self, key, run) -> bool:
         """Whether `run` may run on several threads at once (`threads`): not if it calls LAPACK."""
         if key not in self.threadable:
-            self.threadable[key] = not _calls_lapack(run)
+            self.threadable[key] = not _lapack_of(run)
         return self.threadable[key]
 
     def _build(self, c_tree, f_tree, signature, options):
@@ -574,6 +576,7 @@ def _load(path: Path, n_in: int, out_tree: bool = False):
         if meta.get("lapack", True):  # (initializing the kernels imports SciPy's LAPACK: only when needed)
             _register_custom_calls()
         run = serialize_executable.deserialize_and_load(payload, _tree_of(n_in, True), _tree_of(meta["n_out"], False))
+        _lapack_calls[run] = meta.get("lapack", True)
         return (run, pickle.loads(base64.b64decode(meta["out_tree"]))) if out_tree else run
     except Exception as e:  # noqa: BLE001  (any failure to load means: rebuild)
         _warn_once(
@@ -582,11 +585,19 @@ def _load(path: Path, n_in: int, out_tree: bool = False):
         return None
 
 
+def _lapack_of(run) -> bool:
+    """Whether executable `run` calls JAX's CPU LAPACK kernels: as its cache entry recorded
+    when it was loaded, else from its program text (`_calls_lapack`), once."""
+    if run not in _lapack_calls:
+        _lapack_calls[run] = _calls_lapack(run)
+    return _lapack_calls[run]
+
+
 def _calls_lapack(compiled) -> bool:
     """Whether an executable calls JAX's CPU LAPACK kernels (then `_register_custom_calls`
     must run before it is loaded); ``True`` when its program text cannot be read."""
     try:
-        return "lapack" in compiled.as_text()
+        return 'custom_call_target="lapack' in compiled.as_text()  # not the word in a program's name
     except Exception:  # noqa: BLE001  (unknown: assume it does)
         return True
 
@@ -599,7 +610,7 @@ def _store(path: Path, compiled, n_in: int, out_tree=None) -> None:
             "n_in": n_in,
             "n_out": flat_out.num_leaves,
             "jax": jax.__version__,
-            "lapack": _calls_lapack(compiled),
+            "lapack": _lapack_of(compiled),
         }
         if out_tree is not None:
             meta["out_tree"] = base64.b64encode(pickle.dumps(out_tree)).decode()

@@ -345,17 +345,24 @@ def test_prepared_programs_are_built_once_and_agree(tmp_path, monkeypatch):
         program(np.eye(3), (np.zeros((4, 3)), np.zeros((5, 3))))
 
 
-def test_programs_calling_lapack_run_on_one_thread(monkeypatch):
+def test_programs_calling_lapack_run_on_one_thread(tmp_path, monkeypatch):
     """An executable calling JAX's CPU LAPACK kernels (here an SVD) keeps its chunks on one
-    thread, whatever `programs.threads` says, and gives the SVD's answer; GAITJAX_THREADS that
-    is not a number is refused with a warning, not an error."""
-    monkeypatch.setenv("GAITJAX_CACHE", "off")
+    thread, whatever `programs.threads` says, compiled or loaded from the cache, and gives the
+    SVD's answer; one without them is split; GAITJAX_THREADS that is not a number is refused
+    with a warning, not an error."""
+    monkeypatch.setenv("GAITJAX_CACHE_DIR", str(tmp_path / "cache"))
     monkeypatch.setenv("GAITJAX_THREADS", "2")
-    program = programs.FrameProgram("probe_lapack", lambda c, f: (jnp.linalg.svd(c * f, compute_uv=False),))
     c, f = np.random.default_rng(1).normal(size=(4, 4)), np.linspace(1.0, 2.0, 200)
-    (values,) = program(c, f)
-    np.testing.assert_allclose(values, f[:, None] * np.linalg.svd(c, compute_uv=False), rtol=1e-13)
-    assert list(program.threadable.values()) == [False]
+    for loaded in (False, True):
+        svd = programs.FrameProgram("probe_lapack", lambda c, f: (jnp.linalg.svd(c * f, compute_uv=False),))
+        scaled = programs.FrameProgram("probe_no_lapack", lambda c, f: (c * f,))
+        before = programs.stats()["loaded"]
+        (values,) = svd(c, f)
+        (products,) = scaled(c, f)
+        assert programs.stats()["loaded"] - before == (2 if loaded else 0)
+        np.testing.assert_allclose(values, f[:, None] * np.linalg.svd(c, compute_uv=False), rtol=1e-13)
+        np.testing.assert_allclose(products, f[:, None, None] * c, rtol=1e-15)
+        assert list(svd.threadable.values()) == [False] and list(scaled.threadable.values()) == [True]
     monkeypatch.setenv("GAITJAX_THREADS", "two")
     with pytest.warns(RuntimeWarning, match="GAITJAX_THREADS='two' is not a number"):
         assert programs.threads() == 1
