@@ -353,12 +353,13 @@ def test_programs_calling_lapack_run_on_one_thread(tmp_path, monkeypatch):
     monkeypatch.setenv("GAITJAX_CACHE_DIR", str(tmp_path / "cache"))
     monkeypatch.setenv("GAITJAX_THREADS", "2")
     c, f = np.random.default_rng(1).normal(size=(4, 4)), np.linspace(1.0, 2.0, 200)
+    salt = float(uuid.uuid4().int % 10**6)  # a program text new to JAX's own cache, which is not stored again
     for loaded in (False, True):
-        svd = programs.FrameProgram("probe_lapack", lambda c, f: (jnp.linalg.svd(c * f, compute_uv=False),))
-        scaled = programs.FrameProgram("probe_no_lapack", lambda c, f: (c * f,))
+        svd = programs.FrameProgram("probe_lapack", lambda c, f: (jnp.linalg.svd(c * f, compute_uv=False), salt))
+        scaled = programs.FrameProgram("probe_no_lapack", lambda c, f: (c * f, salt))
         before = programs.stats()["loaded"]
-        (values,) = svd(c, f)
-        (products,) = scaled(c, f)
+        values, _ = svd(c, f)
+        products, _ = scaled(c, f)
         assert programs.stats()["loaded"] - before == (2 if loaded else 0)
         np.testing.assert_allclose(values, f[:, None] * np.linalg.svd(c, compute_uv=False), rtol=1e-13)
         np.testing.assert_allclose(products, f[:, None, None] * c, rtol=1e-15)
