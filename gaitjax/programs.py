@@ -327,7 +327,6 @@ class FrameProgram:
         self.name, self.fn = name, fn
         self.chunk_of = chunk if callable(chunk) else (lambda options: chunk)
         self.executables: dict = {}
-        self.threadable: dict = {}
         FrameProgram.instances.append(self)
 
     def _flatten(self, consts, frames, options):
@@ -381,18 +380,17 @@ class FrameProgram:
 
         starts = list(range(0, T + pad, size))
         parts = min(threads(), len(starts) // 2)  # at least two chunks a thread
-        if parts > 1 and self._threadable(key, run):
+        if parts > 1 and not _lapack_of(run):  # (LAPACK's kernels hang two at a time: `threads`)
             pool = _runners.get(parts) or _runners.setdefault(parts, ThreadPoolExecutor(parts, "gaitjax-run"))
             outs = [o for group in pool.map(chunks, np.array_split(starts, parts)) for o in group]
         else:
             outs = chunks(starts)
         return tuple(np.concatenate([o[k] for o in outs])[:T] for k in range(len(outs[0])))
 
-    def _threadable(self, key, run) -> bool:
-        """Whether `run` may run on several threads at once (`threads`): not if it calls LAPACK."""
-        if key not in self.threadable:
-            self.threadable[key] = not _lapack_of(run)
-        return self.threadable[key]
+    def threaded(self) -> list[bool]:
+        """For each of this process's executables (`compiled`), whether a call splits its chunks
+        among threads (`threads`): all but those that call LAPACK."""
+        return [not _lapack_of(e) for e in self.compiled()]
 
     def _build(self, c_tree, f_tree, signature, options):
         n_consts, size = c_tree.num_leaves, self.chunk_of(options)
@@ -573,10 +571,11 @@ def _load(path: Path, n_in: int, out_tree: bool = False):
         meta = json.loads(meta_line)
         if hashlib.sha256(payload).hexdigest() != meta["sha256"] or meta["n_in"] != n_in:
             raise ValueError("checksum or signature mismatch")
-        if meta.get("lapack", True):  # (initializing the kernels imports SciPy's LAPACK: only when needed)
+        lapack = meta.get("lapack", True)
+        if lapack:  # (initializing the kernels imports SciPy's LAPACK: only when needed)
             _register_custom_calls()
         run = serialize_executable.deserialize_and_load(payload, _tree_of(n_in, True), _tree_of(meta["n_out"], False))
-        _lapack_calls[run] = meta.get("lapack", True)
+        _lapack_calls[run] = lapack
         return (run, pickle.loads(base64.b64decode(meta["out_tree"]))) if out_tree else run
     except Exception as e:  # noqa: BLE001  (any failure to load means: rebuild)
         _warn_once(

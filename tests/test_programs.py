@@ -340,7 +340,7 @@ def test_prepared_programs_are_built_once_and_agree(tmp_path, monkeypatch):
         np.testing.assert_allclose(product, f @ c.T, rtol=1e-14)
         np.testing.assert_allclose(total, f.sum(axis=1), rtol=1e-14)
     assert programs.stats()["compiled"] - before["compiled"] == 1
-    assert list(program.threadable.values()) == [True]
+    assert program.threaded() == [True]
     with pytest.raises(ValueError, match="same number of frames"):
         program(np.eye(3), (np.zeros((4, 3)), np.zeros((5, 3))))
 
@@ -363,7 +363,7 @@ def test_programs_calling_lapack_run_on_one_thread(tmp_path, monkeypatch):
         assert programs.stats()["loaded"] - before == (2 if loaded else 0)
         np.testing.assert_allclose(values, f[:, None] * np.linalg.svd(c, compute_uv=False), rtol=1e-13)
         np.testing.assert_allclose(products, f[:, None, None] * c, rtol=1e-15)
-        assert list(svd.threadable.values()) == [False] and list(scaled.threadable.values()) == [True]
+        assert svd.threaded() == [False] and scaled.threaded() == [True]
     monkeypatch.setenv("GAITJAX_THREADS", "two")
     with pytest.warns(RuntimeWarning, match="GAITJAX_THREADS='two' is not a number"):
         assert programs.threads() == 1
