@@ -34,7 +34,7 @@ def _problem(frames: int) -> fitting.FitProblem:
     wb = whole_body(1.70, 70.0)
     tree = ExactTree(wb.topology, wb.X0)
     t = np.arange(frames) / 100.0
-    X = np.asarray(jax.vmap(lambda s: tree.pose(smooth_motion(tree, seed=1)(s)))(jnp.asarray(t)))
+    X = np.asarray(jax.jit(jax.vmap(lambda s: tree.pose(smooth_motion(tree, seed=1)(s))))(jnp.asarray(t)))
     X = X + 0.005 * np.random.default_rng(2).standard_normal(X.shape)
     base = wb.topology.bodies[wb.topology.base]
     weight = np.tile([0.0, 70.0 * 9.81, 0.0], (frames, 1))

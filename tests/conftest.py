@@ -81,7 +81,7 @@ def body33():
 
 def exact_trial(tree, theta, t):
     """Exact slots `(T, P+V, 3)` of `tree` driven by `theta` at times `t`."""
-    return jax.vmap(lambda s: tree.pose(theta(s)))(jnp.asarray(t))
+    return jax.jit(jax.vmap(lambda s: tree.pose(theta(s))))(jnp.asarray(t))  # one program, no op-by-op compiles
 
 
 def as_data(tree, X, noise=0.0, seed=0, vectors=True):

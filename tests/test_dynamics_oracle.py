@@ -91,7 +91,7 @@ def _newton_euler(case):
         _, (Rdd, odd) = jax.jvp(lambda r: jax.jvp(frames, (r,), (1.0,))[1], (s,), (1.0,))
         return R, o, Rd, od, Rdd, odd
 
-    R, o, Rd, od, Rdd, odd = (np.asarray(x) for x in jax.vmap(derivs)(jnp.asarray(case["t"])))
+    R, o, Rd, od, Rdd, odd = (np.asarray(x) for x in jax.jit(jax.vmap(derivs))(jnp.asarray(case["t"])))
     com = np.asarray(inertia.com)
     rG = o + np.einsum("tbij,bj->tbi", R, com)
     aG = odd + np.einsum("tbij,bj->tbi", Rdd, com)

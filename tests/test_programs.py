@@ -110,7 +110,7 @@ _SCRIPT = textwrap.dedent(
         lambda e, d, **k: compiles.append(e) if e == "/jax/core/compile/backend_compile_duration" else None)
     tree = double_pendulum()
     t = np.linspace(0.0, 1.0, 40)
-    X = np.asarray(jax.vmap(lambda s: tree.pose(smooth_motion(tree, seed=4)(s)))(t))
+    X = np.asarray(jax.jit(jax.vmap(lambda s: tree.pose(smooth_motion(tree, seed=4)(s))))(t))
     data = {n: X[:, i] for i, n in enumerate(tree.topology.point_names)}
     inertia = random_inertia(tree.topology, seed=3)
     compiles.clear()

@@ -33,7 +33,7 @@ def exact_kinematics(tree: ExactTree, theta, t) -> Kinematics:
         return q, qd, jax.jvp(vel, (s,), (jnp.ones_like(s),))[1]
 
     t = jnp.asarray(t, jnp.float64)
-    q, qd, qdd = jax.vmap(derivs)(t)
+    q, qd, qdd = jax.jit(jax.vmap(derivs))(t)
     return Kinematics(tree.topology, t, q, qd, qdd)
 
 

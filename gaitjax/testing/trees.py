@@ -60,13 +60,15 @@ class ExactTree:
     @cached_property
     def model(self) -> Model:
         """The model whose constants are those of the zero pose (exact at every pose)."""
-        lengths, angles = geometry_constants(self.topology, jnp.asarray(self.X0))
+        with jax.ensure_compile_time_eval():  # constants, even when first asked for inside a trace
+            lengths, angles = geometry_constants(self.topology, jnp.asarray(self.X0))
         return Model(self.topology, lengths, angles)
 
     @cached_property
     def offsets(self) -> np.ndarray:
         """Driver values at the zero pose."""
-        return np.asarray(driver_values(self.model, jnp.asarray(self.X0).reshape(-1)))
+        with jax.ensure_compile_time_eval():
+            return np.asarray(driver_values(self.model, jnp.asarray(self.X0).reshape(-1)))
 
     @cached_property
     def moves(self):
@@ -126,22 +128,37 @@ class ExactTree:
     def _pose(self):
         return jax.jit(self._pose_of)
 
+    @cached_property
+    def _levels(self) -> list[tuple[np.ndarray, ...]]:
+        """Per level of the tree below the base, its bodies' `(bodies, parents, centres (n, 3),
+        axes (n, 2, 3), drivers (n, 2))`: a revolute joint's second axis turns by the padding
+        driver (index ``n_drivers``, always 0), so every joint is two rotations."""
+        topo = self.topology
+        pad = len(topo.drivers)
+        out = []
+        for level in range(1, max(topo.body_levels) + 1):
+            bodies = [b for b in range(len(topo.bodies)) if topo.body_levels[b] == level]
+            moves = [self.moves[b] for b in bodies]
+            axes = np.array([(m.axes + m.axes)[:2] for m in moves])
+            drivers = np.array([(m.drivers + (pad,))[:2] for m in moves])
+            parents = np.array([m.parent for m in moves])
+            out.append((np.array(bodies), parents, np.array([m.centre for m in moves]), axes, drivers))
+        return out
+
     def _pose_of(self, theta):
         topo, X0 = self.topology, jnp.asarray(self.X0)
-        rel = jnp.asarray(theta) - self.offsets
-        transforms = {topo.base: (jnp.eye(3), jnp.zeros(3))}  # x ↦ R x + p, in zero-pose frame
-        for b in sorted(range(len(topo.bodies)), key=lambda b: topo.body_levels[b]):
-            if b == topo.base:
-                continue
-            mv = self.moves[b]
-            R = jnp.eye(3)
-            for axis, k in zip(mv.axes, mv.drivers, strict=True):
-                R = R @ rotation(axis, rel[k])
-            Rp, pp = transforms[mv.parent]
-            c = jnp.asarray(mv.centre)
-            transforms[b] = (Rp @ R, Rp @ (c - R @ c) + pp)
-        Rs = jnp.stack([transforms[b][0] for b in self._slot_body])
-        ps = jnp.stack([transforms[b][1] for b in self._slot_body])
+        rel = jnp.append(jnp.asarray(theta) - self.offsets, 0.0)
+        B = len(topo.bodies)
+        R_of = jnp.zeros((B, 3, 3)).at[topo.base].set(jnp.eye(3))  # x ↦ R x + p, in zero-pose frame
+        p_of = jnp.zeros((B, 3))
+        turn = jax.vmap(rotation)
+        for bodies, parents, centres, axes, drivers in self._levels:  # base outwards, a level at once
+            R = turn(axes[:, 0], rel[drivers[:, 0]]) @ turn(axes[:, 1], rel[drivers[:, 1]])
+            Rp, pp = R_of[parents], p_of[parents]
+            c = jnp.asarray(centres)
+            R_of = R_of.at[bodies].set(Rp @ R)
+            p_of = p_of.at[bodies].set(jnp.einsum("nij,nj->ni", Rp, c - jnp.einsum("nij,nj->ni", R, c)) + pp)
+        Rs, ps = R_of[self._slot_body], p_of[self._slot_body]
         is_point = (np.arange(topo.n_slots) < topo.n_points)[:, None]
         X = jnp.einsum("sij,sj->si", Rs, X0) + jnp.where(is_point, ps, 0.0)
         # Place the base: its first point at the position drivers, its frame at the Cardan angles.
