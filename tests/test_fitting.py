@@ -17,7 +17,7 @@ from functools import partial
 from conftest import as_data, exact_trial
 
 import gaitjax
-from gaitjax import fitting
+from gaitjax import fitting, programs
 from gaitjax.dynamics import BodyInertia, Load, inverse_dynamics, make_loads, mass_orthogonal_kinematics
 from gaitjax.kinematics.constraints import driver_values
 from gaitjax.models.whole_body import SEGMENTS, whole_body
@@ -476,11 +476,18 @@ def test_a_fit_of_another_trial_of_the_same_shapes_compiles_nothing(pendulum_tri
 
 
 def test_two_trials_add_up(pendulum_trial):
-    """Trials pool their frames: one trial given twice has the objective of the trial once."""
+    """Trials pool their frames: one trial given twice has the objective and the gradient of
+    the trial once, and runs through the one-trial programs (each trial is a call of its own)."""
     tree, trial, inertia = pendulum_trial
     once = fitting.fit_problem(tree.model, [trial], inertia=inertia, free=INERTIAL)
     twice = fitting.fit_problem(tree.model, [trial, trial], inertia=inertia, free=INERTIAL)
-    np.testing.assert_allclose(value(twice, twice.initial), value(once, once.initial), rtol=1e-12)
+    value_once, grad_once = once.value_and_grad(once.initial)
+    before = programs.stats()["compiled"]
+    value_twice, grad_twice = twice.value_and_grad(twice.initial)
+    assert programs.stats()["compiled"] == before
+    np.testing.assert_allclose(value_twice, value_once, rtol=1e-12)
+    for kind, g in grad_once.items():
+        np.testing.assert_allclose(getattr(grad_twice, kind), g, rtol=1e-10, atol=1e-14, err_msg=kind)
 
 
 # ---------------------------------------------------------------------- bad input

@@ -10,8 +10,9 @@ does about as well as the linear model predicts (Nielsen's rule). Entries on a b
 gradient pushes against are held; an entry a step would carry past its bound is set on it and
 the rest solved again.
 
-The Jacobian ``Jᵣ`` comes from one linearization of the whole pipeline per step
-(`jax.linearize`):
+The Jacobian ``Jᵣ`` comes from one linearization of the whole pipeline per step and trial
+(`jax.linearize`; each trial its own compiled call, `FitProblem.per_trial`, the whole-subject
+blocks summed):
 
 - a forward tangent per entry of the whole-subject kinds (masses, centres of mass, lengths, …);
 - for the `driver_spline` coefficients, which reach a frame through that frame's ``θ, θ̇, θ̈``
@@ -119,8 +120,23 @@ def _normal_equations(problem: FitProblem, params: Parameters):
     return Ngg, bg, blocks, value, worst
 
 
-#: The blocks of ``JᵣᵀJᵣ`` and ``Jᵣᵀr``, ``|r|²`` and ``max_r |Φ_r|/s_r`` at the parameters, one compiled call.
-normal_equations = Program("normal_equations", _normal_equations)
+#: One trial's blocks of ``JᵣᵀJᵣ`` and ``Jᵣᵀr``, ``|r|²`` and ``max_r |Φ_r|/s_r`` (a `FitProblem.per_trial` problem).
+trial_normal_equations = Program("normal_equations", _normal_equations)
+
+
+def normal_equations(problem: FitProblem, params: Parameters):
+    """`_normal_equations` of the whole problem, each trial one compiled call
+    (`FitProblem.per_trial`): the whole-subject blocks summed, each trial's own kept."""
+    parts = [trial_normal_equations(p, q) for p, q in problem.per_trial(params)]
+    if len(parts) == 1:
+        return parts[0]
+    return (
+        sum(a[0] for a in parts),
+        sum(a[1] for a in parts),
+        [b for a in parts for b in a[2]],
+        sum(a[3] for a in parts),
+        jnp.max(jnp.stack([a[4] for a in parts])),
+    )
 
 
 class _Normal:

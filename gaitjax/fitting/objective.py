@@ -6,7 +6,10 @@ driver histories ``θ(t)`` (cubic splines) → per frame, the consistent ``q*`` 
 (`derivatives`: from the drivers' splines, or the measured coordinates' spline derivatives
 projected mass-orthogonally as `gaitjax.pipeline`'s ``consistent`` variant) → inverse
 dynamics → base residual force ``F`` and moment ``M``. Frames are `vmap`ped; trials of
-one subject (any number, any lengths) share the parameters and add up. The objective is
+one subject (any number, any lengths) share the parameters and add up: each trial runs as a
+problem of its own (`FitProblem.per_trial`) through the same compiled programs, so a subject's
+second trial of a length compiles nothing and the programs do not grow with the trials. The
+objective is
 
     J(p) = w_track · mean |r(q*) + R d − r_meas|² / σ_p²      (points, over frames and points)
          + w_force · mean |F|² / σ_F² + w_moment · mean |M|² / σ_M²   (over frames)
@@ -204,8 +207,12 @@ class FitProblem:
 
     **Fields:** `model`; `inertia` (`BodyInertia` or ``None``: kinematic terms only);
     `trials`; `reference`, `scales` (`Parameters` of the fitted kinds); `gravity` `(3,)`;
-    static: `weights` (a change recompiles), `group_of` `(B,)` (each body's mass group, −1: none), `groups`
-    (group names), `method`, `tol`, `max_iter`, `unrolled` (0: implicit derivatives of the
+    `totals` `(2,)`: the frames and the measured frames' weight (`Trial.residual_frames`) of
+    all the subject's trials, the denominators of the objective's means (``None``: this
+    problem's trials'); `prior_scale`: the factor on the prior's rows of the whole-subject
+    kinds (``None``: 1; ``1/√N`` in each of the `per_trial` problems). Static: `weights` (a
+    change recompiles), `group_of` `(B,)` (each body's mass group, −1: none), `groups` (group
+    names), `method`, `tol`, `max_iter`, `unrolled` (0: implicit derivatives of the
     projection; n > 0: n Newton steps, differentiated through), `derivatives` (see
     `fit_problem`), `hold_mass` (the groups' masses rescaled to their table total)."""
 
@@ -216,6 +223,8 @@ class FitProblem:
     scales: Parameters
     weights: Weights
     gravity: jax.Array
+    totals: jax.Array | None = None
+    prior_scale: jax.Array | None = None
     group_of: tuple[int, ...] = ()
     groups: tuple[str, ...] = ()
     method: str = "tree"
@@ -271,7 +280,57 @@ class FitProblem:
 
     def prior_weights(self) -> jax.Array:
         """The prior's weight ``w`` of every entry, in `flat_z` order."""
+        return self._prior_table() * self._prior_scale() ** 2
+
+    def _prior_table(self) -> jax.Array:
+        """`Weights.prior_of` each entry's kind, in `flat_z` order: constants of a program,
+        whose square roots XLA folds exactly."""
         return _flat(self.reference.map(lambda k, v: jnp.full(v.shape, self.weights.prior_of(k))))
+
+    def _prior_scale(self) -> jax.Array:
+        """`prior_scale` on the whole-subject entries, 1 on the trials' spline coefficients (`flat_z` order)."""
+        whole = ravel_pytree(replace(self.reference, driver_spline=None))[0].size
+        spline = sum(c.size for c in self.reference.driver_spline or ())
+        scale = 1.0 if self.prior_scale is None else self.prior_scale
+        return jnp.concatenate([jnp.full(whole, 1.0) * scale, jnp.ones(spline)])
+
+    def _totals(self) -> jax.Array:
+        """`totals`, or this problem's trials' where not given."""
+        if self.totals is not None:
+            return self.totals
+        return jnp.array(
+            [sum(tr.t.shape[0] for tr in self.trials), sum(jnp.sum(tr.residual_frames) for tr in self.trials)]
+        )
+
+    def per_trial(self, params: Parameters) -> list[tuple[FitProblem, Parameters]]:
+        """Each trial as a problem of its own with its parameters, so that the objective, its
+        gradient and the normal equations of this problem are the sums of theirs: this
+        problem's `totals`, and the whole-subject kinds' prior rows scaled by ``1/√N`` in each.
+        One trial, or per-frame `drivers` fitted: this problem alone, its `totals` stated."""
+        n = len(self.trials)
+        totals = jnp.asarray(self._totals(), jnp.float64)
+        if n == 1 or params.drivers is not None:
+            scale = jnp.asarray(1.0 if self.prior_scale is None else self.prior_scale, jnp.float64)
+            return [(replace(self, totals=totals, prior_scale=scale), params)]
+
+        def own(p: Parameters, k: int) -> Parameters:
+            return p if p.driver_spline is None else replace(p, driver_spline=(p.driver_spline[k],))
+
+        scale = jnp.asarray((1.0 if self.prior_scale is None else self.prior_scale) / np.sqrt(n), jnp.float64)
+        return [
+            (
+                replace(
+                    self,
+                    trials=(trial,),
+                    reference=own(self.reference, k),
+                    scales=own(self.scales, k),
+                    totals=totals,
+                    prior_scale=scale,
+                ),
+                own(params, k),
+            )
+            for k, trial in enumerate(self.trials)
+        ]
 
     def unflat_z(self, like: Parameters, flat) -> Parameters:
         """The parameters whose `flat_z` is `flat` (shapes from `like`)."""
@@ -308,12 +367,12 @@ class FitProblem:
         """Per trial: `q`, `qd`, `qdd` `(T, n)`, `phi_max` `(T,)` ``max_r |Φ_r|/s_r`` after the
         projection (converged where ``≤ tol``: `gaitjax.kinematics.row_scales`), `point_error` `(T, P, 3)`
         (model minus measured points), and with dynamics `base_force`, `base_moment` `(T, 3)`."""
-        return _evaluate(self, params)
+        return [out for p, q in self.per_trial(params) for out in trial_evaluate(p, q)]
 
 
 jax.tree_util.register_dataclass(
     FitProblem,
-    data_fields=["model", "inertia", "trials", "reference", "scales", "gravity"],
+    data_fields=["model", "inertia", "trials", "reference", "scales", "gravity", "totals", "prior_scale"],
     meta_fields=["weights", "group_of", "groups", "method", "tol", "max_iter", "unrolled", "derivatives", "hold_mass"],
 )
 
@@ -600,9 +659,8 @@ def weighted_residuals(problem: FitProblem, params: Parameters, local=None):
     dynamics); `local` as in `_trial`, one per trial."""
     w = problem.weights
     results = _trials(problem, params, local)
-    frames = sum(r["q"].shape[0] for r in results)
+    frames, measured = problem._totals()
     n_points = problem.model.topology.n_points
-    measured = sum(jnp.sum(trial.residual_frames) for trial in problem.trials)
     track = jnp.sqrt(w.tracking / (frames * n_points * w.point_scale**2))
     rows = dict(tracking=[track * r["point_error"].reshape(r["q"].shape[0], -1) for r in results])
     for term, key, weight, scale in (
@@ -615,7 +673,7 @@ def weighted_residuals(problem: FitProblem, params: Parameters, local=None):
             else jnp.zeros((r["q"].shape[0], 3))
             for r, tr in zip(results, problem.trials, strict=True)
         ]
-    rows["prior"] = jnp.sqrt(problem.prior_weights()) * problem.flat_z(params)
+    rows["prior"] = jnp.sqrt(problem._prior_table()) * problem._prior_scale() * problem.flat_z(params)
     worst = jnp.max(jnp.stack([jnp.max(r["phi_max"]) for r in results]))
     return rows, worst
 
@@ -634,21 +692,56 @@ def _value_and_gradient(problem: FitProblem, params: Parameters):
     return jax.value_and_grad(objective, argnums=1, has_aux=True)(problem, params)
 
 
-def _per_frame(problem: FitProblem, params: Parameters):
-    return _trials(problem, params)
+# Compiled once per trial structure and kept in the program cache (`gaitjax.programs.Program`):
+# a later process, another subject, another trial of the same shapes, or a subject's every
+# trial of one length neither traces nor compiles them again.
+
+#: One trial's ``(J, (terms, max_r |Φ_r|/s_r))`` of `objective` (a `FitProblem.per_trial` problem).
+trial_objective_terms = Program("objective_terms", objective)
+
+#: One trial's ``((J, (terms, max_r |Φ_r|/s_r)), ∂J/∂p)`` of `objective`.
+trial_objective_and_gradient = Program("objective_and_gradient", _value_and_gradient)
+
+#: One trial's `FitProblem.evaluate`, a list of one.
+trial_evaluate = Program("fit_evaluate", lambda problem, params: _trials(problem, params))
 
 
-# Compiled once per problem structure and kept in the program cache (`gaitjax.programs.Program`):
-# a later process, another subject or another trial of the same shapes neither traces nor
-# compiles them again.
+def objective_terms(problem: FitProblem, params: Parameters):
+    """``(J, (terms, max_r |Φ_r|/s_r))`` of `objective`, each trial one compiled call."""
+    parts = [trial_objective_terms(p, q) for p, q in problem.per_trial(params)]
+    if len(parts) == 1:
+        return parts[0]
+    return _sum_values(parts)
 
-#: ``(J, (terms, max_r |Φ_r|/s_r))`` of `objective`, one compiled call.
-objective_terms = Program("objective_terms", objective)
 
-#: ``((J, (terms, max_r |Φ_r|/s_r)), ∂J/∂p)`` of `objective`, one compiled call.
-objective_and_gradient = Program("objective_and_gradient", _value_and_gradient)
+def objective_and_gradient(problem: FitProblem, params: Parameters):
+    """``((J, (terms, max_r |Φ_r|/s_r)), ∂J/∂p)`` of `objective`, each trial one compiled call."""
+    parts = [trial_objective_and_gradient(p, q) for p, q in problem.per_trial(params)]
+    if len(parts) == 1:
+        return parts[0]
+    return _sum_values([v for v, _ in parts]), _join_gradients([g for _, g in parts])
 
-_evaluate = Program("fit_evaluate", _per_frame)
+
+def _sum_values(parts):
+    """The trials' ``(J, (terms, worst))`` added (the worst violation the largest)."""
+    return (
+        sum(v for v, _ in parts),
+        ({k: sum(t[k] for _, (t, _) in parts) for k in parts[0][1][0]}, jnp.max(jnp.stack([w for _, (_, w) in parts]))),
+    )
+
+
+def _join_gradients(parts: Sequence[Parameters]) -> Parameters:
+    """The whole problem's ``∂J/∂p`` from its trials' (`FitProblem.per_trial`): the
+    whole-subject kinds summed, the trials' `driver_spline` side by side."""
+    return replace(
+        parts[0],
+        **{
+            k: tuple(c for g in parts for c in g.driver_spline)
+            if k == "driver_spline"
+            else sum(getattr(g, k) for g in parts)
+            for k in parts[0].kinds
+        },
+    )
 
 
 def _trials(problem: FitProblem, params: Parameters, local=None):
