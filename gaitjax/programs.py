@@ -21,7 +21,9 @@ edit to a file reader or a report keeps the programs), the JAX and jaxlib versio
 ``XLA_FLAGS`` — so an entry written by another version of gaitjax or JAX, or on another
 machine, is never found, rather than used wrongly. Each entry carries a checksum of its
 payload; a corrupt or unreadable entry is reported by a warning and rebuilt, and an unwritable
-directory only costs the next process its compile.
+directory only costs the next process its compile. An entry is built under a lock of its own,
+so processes that start together (Dask workers, test workers) compile it once: the others wait
+and load it.
 
 Environment: ``GAITJAX_CACHE_DIR`` moves the cache (default ``$XDG_CACHE_HOME/gaitjax``, else
 ``~/.cache/gaitjax``); ``GAITJAX_CACHE=off`` keeps programs in memory only;
@@ -40,6 +42,7 @@ from __future__ import annotations
 
 import ast
 import base64
+import contextlib
 import dataclasses
 import enum
 import functools
@@ -58,6 +61,11 @@ from typing import Callable
 import jax
 import numpy as np
 from jax.experimental import serialize_executable
+
+try:
+    import fcntl
+except ImportError:  # Windows: cache entries are built without a lock
+    fcntl = None
 
 __all__ = [
     "CACHE_MAX_MB",
@@ -495,23 +503,46 @@ def _executable(name: str, description: list, n_in: int, lower: Callable, out_tr
     digest = hashlib.sha256(json.dumps(description).encode()).hexdigest()
     if root is not None:
         path = root / "programs" / f"{name}-{digest[:32]}.bin"
-        if path.exists():
+    with _building(path):
+        if path is not None and path.exists():
             loaded = _load(path, n_in, out_tree)
             if loaded is not None:
                 _count("loaded")
                 _touch(path)
                 return loaded
-    _from_jax_cache.seen = False
-    # The digest in the module's name, which JAX's persistent cache keys by: after an edit
-    # elsewhere that leaves the program's text as it was, a cache of JAX's own (when a user has
-    # one) would serve an executable that cannot be stored again, and every later process would
-    # trace and lower the program anew.
-    lowered, tree = lower(f"{name}_{digest[:16]}")
-    compiled = lowered.compile()
-    _count("compiled")
-    if path is not None and not _from_jax_cache.seen:
-        _store(path, compiled, n_in, tree)
+        _from_jax_cache.seen = False
+        # The digest in the module's name, which JAX's persistent cache keys by: after an edit
+        # elsewhere that leaves the program's text as it was, a cache of JAX's own (when a user
+        # has one) would serve an executable that cannot be stored again, and every later
+        # process would trace and lower the program anew.
+        lowered, tree = lower(f"{name}_{digest[:16]}")
+        compiled = lowered.compile()
+        _count("compiled")
+        if path is not None and not _from_jax_cache.seen:
+            _store(path, compiled, n_in, tree)
     return (compiled, tree) if out_tree else compiled
+
+
+@contextlib.contextmanager
+def _building(path: Path | None):
+    """Hold cache entry `path`'s lock (``.lock`` beside it) while it is loaded or built, so that
+    another process or thread that needs the same entry (a test worker, a Dask worker) waits
+    and loads it instead of compiling it too. Without `fcntl` (Windows) or a writable cache
+    directory there is no lock: the entry is at worst compiled twice."""
+    if path is None or fcntl is None:
+        yield
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path.with_suffix(".lock"), os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError:
+        yield
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)  # (releases the GIL while it waits)
+        yield
+    finally:
+        os.close(fd)  # and with it the lock
 
 
 def _named(fn: Callable, name: str) -> Callable:
@@ -658,6 +689,7 @@ def _prune(directory: Path, keep: Path) -> None:
         if entry != keep:
             try:
                 entry.unlink(missing_ok=True)
+                entry.with_suffix(".lock").unlink(missing_ok=True)
             except OSError:  # another user's entry in a shared cache: leave it
                 continue
             total -= size

@@ -588,8 +588,9 @@ def test_trials_of_one_subject_share_the_segments_and_keep_their_own_corrections
     """`fit_trials`: the walking trial given twice is one subject's two trials. The segments are
     fitted once for both (one report, one set of masses, the total held), each trial gets its
     own corrections, and since the two trials are the same, so are their corrections and fitted
-    tables (the normal equations are symmetric in the trials); a trial of another subject's
-    segment lengths is refused."""
+    tables (the normal equations are symmetric in the trials); each trial runs through the
+    programs of one trial, so the trial alone then compiles nothing; a trial of another
+    subject's segment lengths is refused."""
     from gaitjax.examples import walking_example
 
     result = walking_example().analyze()
@@ -600,6 +601,9 @@ def test_trials_of_one_subject_share_the_segments_and_keep_their_own_corrections
     np.testing.assert_allclose(a.variants["fitted"].q, b.variants["fitted"].q, atol=1e-9)
     np.testing.assert_allclose(a.dynamics["fitted"].moment, b.dynamics["fitted"].moment, atol=1e-6)
     assert np.all(np.array(fit_a.residuals["after"]["force_peak_n"]) <= 10.0)
+    before = programs.stats()["compiled"]
+    fitting.fit_subject(result, free=("mass", "com", "driver_spline"), steps=1)
+    assert programs.stats()["compiled"] == before
     other = replace(result, model=replace(result.model, lengths=result.model.lengths * 1.08))
     with pytest.raises(ValueError, match="fits one subject"):
         fitting.fit_trials([result, other], free=("mass", "com", "driver_spline"))

@@ -9,6 +9,7 @@ import shutil
 import subprocess
 import sys
 import textwrap
+import threading
 import uuid
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -151,7 +152,7 @@ def test_a_second_process_loads_every_program_and_compiles_nothing(tmp_path):
     assert second["compiles"] == 0
     np.testing.assert_array_equal(second["moment"], first["moment"])
     # A corrupt cache (every entry overwritten or truncated) is reported and rebuilt, with the same answer.
-    entries = sorted((tmp_path / "cache" / "programs").iterdir())
+    entries = sorted((tmp_path / "cache" / "programs").glob("*.bin"))
     for k, path in enumerate(entries):
         blob = path.read_bytes()
         path.write_bytes(blob[: len(blob) // 2] if k % 2 else b"garbage")
@@ -228,7 +229,7 @@ def test_entries_of_another_version_are_not_found(tmp_path, monkeypatch, unseen_
     monkeypatch.setattr(programs, "_ENVIRONMENT", f"another gaitjax or JAX, {unseen_by_jax}")
     program.executables.clear()
     program(np.ones(3), np.ones((5, 3)))
-    assert len(list((tmp_path / "programs").iterdir())) == 2
+    assert len(list((tmp_path / "programs").glob("*.bin"))) == 2
 
 
 STAGE_MODULES = ("gaitjax.kinematics.consistency", "gaitjax.dynamics.projection", "gaitjax.dynamics.inverse")
@@ -295,7 +296,7 @@ def test_the_cache_keeps_to_its_size_by_dropping_the_least_recently_used(tmp_pat
     def build(width):  # another shape: another entry
         program.executables.clear()
         program(np.ones(width), np.ones((2, width)))
-        return max(entries.iterdir(), key=lambda p: p.stat().st_mtime_ns)
+        return max(entries.glob("*.bin"), key=lambda p: p.stat().st_mtime_ns)
 
     first, second = build(1), build(2)
     size = first.stat().st_size
@@ -306,10 +307,43 @@ def test_the_cache_keeps_to_its_size_by_dropping_the_least_recently_used(tmp_pat
     assert programs.stats()["loaded"] == loaded + 1 and first.stat().st_mtime > 2
     monkeypatch.setenv("GAITJAX_CACHE_MAX_MB", str(2.5 * size / 1e6))  # room for two entries
     third = build(3)
-    assert sorted(entries.iterdir()) == sorted([first, third])  # the least recently used went
+    assert sorted(entries.glob("*.bin")) == sorted([first, third])  # the least recently used went
     monkeypatch.setenv("GAITJAX_CACHE_MAX_MB", "0")
     fourth = build(4)
-    assert list(entries.iterdir()) == [fourth]  # the entry just written always stays
+    assert list(entries.glob("*.bin")) == [fourth]  # the entry just written always stays
+
+
+def test_an_entry_two_build_at_once_is_compiled_once(tmp_path, monkeypatch, unseen_by_jax):
+    """Two builders of one new entry at once (two threads here; two processes hold the same
+    lock, the entry's file): the first traces and compiles it, the second waits for it and
+    loads it."""
+    monkeypatch.setenv("GAITJAX_CACHE_DIR", str(tmp_path))
+    tracing, go, traces = threading.Event(), threading.Event(), []
+
+    def probe(c, f):
+        traces.append(1)
+        tracing.set()
+        go.wait(30)
+        return (c * f,)
+
+    out = {}
+    builders = [programs.FrameProgram("probe_locked", probe) for _ in range(2)]  # one entry, two builders
+    threads = [
+        threading.Thread(target=lambda k=k: out.update({k: builders[k](np.ones(3), np.ones((4, 3)))})) for k in (0, 1)
+    ]
+    before = programs.stats()
+    threads[0].start()
+    assert tracing.wait(30)  # the first builder holds the entry's lock
+    threads[1].start()
+    threads[1].join(0.5)
+    assert threads[1].is_alive()  # the second waits for it
+    go.set()
+    for thread in threads:
+        thread.join(60)
+    after = programs.stats()
+    assert len(traces) == 1
+    assert after["compiled"] - before["compiled"] == 1 and after["loaded"] - before["loaded"] == 1
+    np.testing.assert_array_equal(out[0][0], out[1][0])
 
 
 def test_structure_digest_is_stable_and_tells_topologies_apart(body33, pendulum):
@@ -407,4 +441,4 @@ def test_a_whole_program_is_stored_with_its_output_structure_and_loaded(tmp_path
     np.testing.assert_allclose(cubed[0]["sum"], np.sum(w * s.x**3), rtol=1e-15)
     traced = jax.jit(lambda x: program(_Scaled(x, 2), w)[0]["sum"])(s.x)
     np.testing.assert_allclose(traced, expected[0]["sum"], rtol=1e-15)
-    assert len(program.executables) == 2 and len(list((tmp_path / "programs").iterdir())) == 2
+    assert len(program.executables) == 2 and len(list((tmp_path / "programs").glob("*.bin"))) == 2

@@ -141,6 +141,7 @@ def _problem(results, free, knot_spacing: float):
                 "--segments)"
             )
     motion = "driver_spline" in free
+    geometry = {"lengths", "angles"} & set(free)
     trials, loads = [], []
     for result in results:
         topology = result.model.topology
@@ -149,7 +150,9 @@ def _problem(results, free, knot_spacing: float):
         if frames is not None and not frames.any():
             frames = None
         points = dict(result.points) | dict(result.landmarks.vectors)
-        own = dict(model=result.model, inertia=result.inertia) if len(results) > 1 else {}
+        # Each trial its own calibration, one trial too (one trial and many run the same programs),
+        # unless a single trial's geometry is fitted.
+        own = dict(model=result.model, inertia=result.inertia) if len(results) > 1 or not geometry else {}
         trials.append(
             make_trial(topology, points, result.t, loads[-1], residual_frames=frames, knot_spacing=knot_spacing, **own)
         )
