@@ -527,8 +527,8 @@ def _executable(name: str, description: list, n_in: int, lower: Callable, out_tr
 def _building(path: Path | None):
     """Hold cache entry `path`'s lock (``.lock`` beside it) while it is loaded or built, so that
     another process or thread that needs the same entry (a test worker, a Dask worker) waits
-    and loads it instead of compiling it too. Without `fcntl` (Windows) or a writable cache
-    directory there is no lock: the entry is at worst compiled twice."""
+    and loads it instead of compiling it too. Without `fcntl` (Windows), a writable cache
+    directory or locks on its file system there is no lock: the entry is at worst compiled twice."""
     if path is None or fcntl is None:
         yield
         return
@@ -539,7 +539,10 @@ def _building(path: Path | None):
         yield
         return
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX)  # (releases the GIL while it waits)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)  # (releases the GIL while it waits)
+        except OSError:  # a file system without locks (some network mounts): build unlocked
+            pass
         yield
     finally:
         os.close(fd)  # and with it the lock
