@@ -313,7 +313,7 @@ def test_the_cache_keeps_to_its_size_by_dropping_the_least_recently_used(tmp_pat
     assert list(entries.glob("*.bin")) == [fourth]  # the entry just written always stays
 
 
-def test_an_entry_two_build_at_once_is_compiled_once(tmp_path, monkeypatch, unseen_by_jax):
+def test_an_entry_built_by_two_at_once_is_compiled_once(tmp_path, monkeypatch, unseen_by_jax):
     """Two builders of one new entry at once (two threads here; two processes hold the same
     lock, the entry's file): the first traces and compiles it, the second waits for it and
     loads it."""
