@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
+from scipy.linalg import solve_banded
 
 __all__ = ["CubicSpline", "bspline_basis", "evaluate", "fit_spline", "interpolate", "not_a_knot"]
 
@@ -170,19 +171,10 @@ def _evaluate(xp, knots, coefficients, t, derivative: int):
 
 
 def _tridiagonal_solve(lower, diag, upper, rhs):
-    """``s`` with ``lower_i s_{i−1} + diag_i s_i + upper_i s_{i+1} = rhs_i`` (Thomas' algorithm:
-    the interior rows of the spline system are diagonally dominant)."""
-    n = len(diag)
-    ratio = np.empty(n)
-    s = np.empty_like(rhs)
-    ratio[0], s[0] = upper[0] / diag[0], rhs[0] / diag[0]
-    for i in range(1, n):
-        w = diag[i] - lower[i] * ratio[i - 1]
-        ratio[i] = upper[i] / w
-        s[i] = (rhs[i] - lower[i] * s[i - 1]) / w
-    for i in range(n - 2, -1, -1):
-        s[i] -= ratio[i] * s[i + 1]
-    return s
+    """``s`` with ``lower_i s_{i−1} + diag_i s_i + upper_i s_{i+1} = rhs_i`` (LAPACK's banded
+    solver, every column of `rhs` at once)."""
+    bands = np.stack([np.concatenate([[0.0], upper[:-1]]), diag, np.concatenate([lower[1:], [0.0]])])
+    return solve_banded((1, 1), bands, rhs, check_finite=False)
 
 
 def bspline_basis(t, spacing: float) -> np.ndarray:
