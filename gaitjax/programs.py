@@ -17,7 +17,8 @@ traces, lowers nor compiles. An entry's name is a SHA-256 digest of everything t
 depends on — the stage, the static structure (a digest of the `Topology` and the other static
 pytree data, not Python's `hash`), argument shapes and dtypes, the chunk, the static options,
 the source of the stage's module and of every gaitjax module it imports (`source_closure`: an
-edit to a file reader or a report keeps the programs), the JAX and jaxlib versions, the platform, the host CPU and
+edit to a file reader or a report keeps the programs; each source's imports are parsed once and
+indexed beside the entries), the JAX and jaxlib versions, the platform, the host CPU and
 ``XLA_FLAGS`` — so an entry written by another version of gaitjax or JAX, or on another
 machine, is never found, rather than used wrongly. Each entry carries a checksum of its
 payload; a corrupt or unreadable entry is reported by a warning and rebuilt, and an unwritable
@@ -215,6 +216,9 @@ def structure_digest(tree) -> str:
 _ENVIRONMENT: str | None = None
 _SOURCES: dict[str, str] = {}
 _SOURCES_LOCK = threading.Lock()
+_IMPORTS: dict[str, list[str]] = {}  # digest of a module's name and source → the gaitjax modules it imports
+_IMPORTS_PARSED: set[str] = set()  # the entries this process parsed and has not yet written
+_IMPORTS_INDEX = "imports.json"
 _PACKAGE = Path(__file__).parent
 
 
@@ -251,13 +255,75 @@ def _module_file(name: str) -> Path | None:
     return None
 
 
-def _imported_modules(name: str) -> set[str]:
+def _imported_modules(name: str) -> frozenset[str]:
     """The gaitjax modules that module `name`'s source imports, anywhere in it: ``from .x import
-    y`` names module ``x.y`` where that is a module, else the package or module ``x``."""
+    y`` names module ``x.y`` where that is a module, else the package or module ``x``. A source
+    is parsed once: its imports are kept by its digest, here and in the cache's index
+    (`_IMPORTS_INDEX`), which a later process reads instead of parsing."""
     path = _module_file(name)
+    source = path.read_bytes()
+    key = hashlib.sha256(name.encode() + b"\0" + source).hexdigest()
+    if key not in _IMPORTS:
+        _IMPORTS[key] = sorted(_parsed_imports(name, path, source))
+        _IMPORTS_PARSED.add(key)
+    return frozenset(_IMPORTS[key])
+
+
+def _imports_index() -> Path | None:
+    directory = cache_dir()
+    return None if directory is None else directory / "programs" / _IMPORTS_INDEX
+
+
+def _package_modules() -> dict[str, Path]:
+    """Every gaitjax module's name → its source file."""
+    out = {}
+    for file in _PACKAGE.rglob("*.py"):
+        parts = file.relative_to(_PACKAGE).with_suffix("").parts
+        out[".".join(("gaitjax",) + (parts[:-1] if parts[-1] == "__init__" else parts))] = file
+    return out
+
+
+def _imports_version(modules: dict[str, Path]) -> str:
+    """What a parse's result depends on beside its source: the parser (this file) and which
+    gaitjax modules exist (``from .x import y`` is module ``x.y`` only where that file is)."""
+    return hashlib.sha256(Path(__file__).read_bytes() + "\0".join(sorted(modules)).encode()).hexdigest()
+
+
+def _read_imports_index(version: str) -> None:
+    """Add the cache's index of parsed imports to `_IMPORTS` if it was written by this `version`
+    (a missing, unreadable or older one adds nothing)."""
+    path = _imports_index()
+    try:
+        known = json.loads(path.read_text()) if path is not None else {}
+    except (OSError, ValueError):
+        return
+    if isinstance(known, dict) and known.get("version") == version and isinstance(known.get("imports"), dict):
+        _IMPORTS.update((k, v) for k, v in known["imports"].items() if isinstance(v, list) and k not in _IMPORTS)
+
+
+def _write_imports_index(version: str, modules: dict[str, Path]) -> None:
+    """Write what this process parsed into the cache's index, with the entries of the package's
+    current sources only (an edited file's old entry is dropped)."""
+    path = _imports_index()
+    if path is None or not _IMPORTS_PARSED:
+        return
+    current = {hashlib.sha256(name.encode() + b"\0" + file.read_bytes()).hexdigest() for name, file in modules.items()}
+    _read_imports_index(version)  # what other processes wrote meanwhile
+    kept = {k: v for k, v in _IMPORTS.items() if k in current}
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".tmp{os.getpid()}")
+        tmp.write_text(json.dumps({"version": version, "imports": kept}, sort_keys=True))
+        os.replace(tmp, path)
+    except OSError:
+        pass  # an unwritable cache: the next process parses again (the entries' own warning says so)
+    _IMPORTS_PARSED.clear()
+
+
+def _parsed_imports(name: str, path: Path, source: bytes) -> set[str]:
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found = set()
-    for node in ast.walk(ast.parse(path.read_bytes())):
+    for node in ast.walk(ast.parse(source)):
         if isinstance(node, ast.Import):
             targets = [(alias.name, None) for alias in node.names]
         elif isinstance(node, ast.ImportFrom):
@@ -298,10 +364,14 @@ def _source_digest(module: str) -> str:
     run in several threads ("AST constructor recursion depth mismatch")."""
     with _SOURCES_LOCK:
         if module not in _SOURCES:
+            modules = _package_modules()
+            version = _imports_version(modules)
+            _read_imports_index(version)
             h = hashlib.sha256()
             for path in source_closure(module):
                 h.update(str(path.relative_to(_PACKAGE)).encode() + b"\0" + path.read_bytes())
             _SOURCES[module] = h.hexdigest()
+            _write_imports_index(version, modules)
         return _SOURCES[module]
 
 

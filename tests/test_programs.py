@@ -277,6 +277,37 @@ def test_an_edit_outside_a_programs_closure_keeps_its_entries(tmp_path, monkeypa
     assert all(a != b for a, b in zip(digests(), before, strict=True))
 
 
+def test_a_later_process_reads_the_parsed_imports_and_a_stale_index_is_not_believed(tmp_path, monkeypatch):
+    """The first process parses the stages' sources and writes their imports beside the
+    entries; the next one (here: the same one, emptied) gives the same digests without parsing.
+    An index of another parser or package, or an unreadable one, is parsed past."""
+    monkeypatch.setenv("GAITJAX_CACHE_DIR", str(tmp_path))
+    parse = programs._parsed_imports
+    parsed = []
+
+    def counted(*args):
+        parsed.append(args[0])
+        return parse(*args)
+
+    monkeypatch.setattr(programs, "_parsed_imports", counted)
+
+    def digests():
+        for name in ("_SOURCES", "_IMPORTS"):
+            monkeypatch.setattr(programs, name, {})
+        monkeypatch.setattr(programs, "_IMPORTS_PARSED", set())
+        parsed.clear()
+        return [programs._source_digest(m) for m in STAGE_MODULES]
+
+    first = digests()
+    assert "gaitjax.kinematics.solve" in parsed
+    assert digests() == first and parsed == []
+    index = tmp_path / "programs" / "imports.json"
+    stored = json.loads(index.read_text())
+    for stale in ({"version": "another", "imports": stored["imports"]}, "not json"):
+        index.write_text(json.dumps(stale) if isinstance(stale, dict) else stale)
+        assert digests() == first and "gaitjax.kinematics.solve" in parsed
+
+
 def test_digests_asked_for_by_many_threads_at_once_are_those_of_one(monkeypatch):
     """The programs' builder threads ask for their digests together; CPython 3.11's `ast.parse`
     fails in several threads at once ("AST constructor recursion depth mismatch")."""
