@@ -32,7 +32,7 @@ from ..fitting import FIT_KINDS, fit_trials
 from ..io import check_output_folder, collected_warnings
 from ..pipeline import analyze_trial
 from ..pipeline.inputs import read_lab_files
-from ..report import write_outputs
+from ..report import preload_plotting, write_outputs
 from ..uncertainty import moment_uncertainty, noise_model
 from .cohort import write_cohort
 from .manifest import Manifest, TrialSpec, load_manifest
@@ -88,6 +88,7 @@ def run(manifest, out, *, client=None, progress: bool = True, plots: bool = Fals
     else:
         from distributed import as_completed
 
+        preload_plotting()  # the cohort's plots' import, while the workers analyse
         futures = {
             client.submit(
                 analyze_task, task, str(out), plots=plots, key=f"gaitjax-{task[0].name}-{time.time_ns()}", pure=False
