@@ -309,14 +309,14 @@ class FitProblem:
         One trial, or per-frame `drivers` fitted: this problem alone, its `totals` stated."""
         n = len(self.trials)
         totals = jnp.asarray(self._totals(), jnp.float64)
+        given = 1.0 if self.prior_scale is None else self.prior_scale
         if n == 1 or params.drivers is not None:
-            scale = jnp.asarray(1.0 if self.prior_scale is None else self.prior_scale, jnp.float64)
-            return [(replace(self, totals=totals, prior_scale=scale), params)]
+            return [(replace(self, totals=totals, prior_scale=jnp.asarray(given, jnp.float64)), params)]
 
         def own(p: Parameters, k: int) -> Parameters:
             return p if p.driver_spline is None else replace(p, driver_spline=(p.driver_spline[k],))
 
-        scale = jnp.asarray((1.0 if self.prior_scale is None else self.prior_scale) / np.sqrt(n), jnp.float64)
+        scale = jnp.asarray(given / np.sqrt(n), jnp.float64)
         return [
             (
                 replace(
