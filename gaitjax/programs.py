@@ -216,7 +216,7 @@ def structure_digest(tree) -> str:
 _ENVIRONMENT: str | None = None
 _SOURCES: dict[str, str] = {}
 _SOURCES_LOCK = threading.Lock()
-_IMPORTS: dict[str, list[str]] = {}  # digest of a module's name and source → the gaitjax modules it imports
+_IMPORTS: dict[str, list[str]] = {}  # `_imports_key` of a module → the gaitjax modules it imports
 _IMPORTS_PARSED: set[str] = set()  # the entries this process parsed and has not yet written
 _IMPORTS_INDEX = "imports.json"
 _PACKAGE = Path(__file__).parent
@@ -262,11 +262,16 @@ def _imported_modules(name: str) -> frozenset[str]:
     (`_IMPORTS_INDEX`), which a later process reads instead of parsing."""
     path = _module_file(name)
     source = path.read_bytes()
-    key = hashlib.sha256(name.encode() + b"\0" + source).hexdigest()
+    key = _imports_key(name, source)
     if key not in _IMPORTS:
         _IMPORTS[key] = sorted(_parsed_imports(name, path, source))
         _IMPORTS_PARSED.add(key)
     return frozenset(_IMPORTS[key])
+
+
+def _imports_key(name: str, source: bytes) -> str:
+    """A module's entry in `_IMPORTS` and the index: the digest of its name and source."""
+    return hashlib.sha256(name.encode() + b"\0" + source).hexdigest()
 
 
 def _imports_index() -> Path | None:
@@ -307,7 +312,7 @@ def _write_imports_index(version: str, modules: dict[str, Path]) -> None:
     path = _imports_index()
     if path is None or not _IMPORTS_PARSED:
         return
-    current = {hashlib.sha256(name.encode() + b"\0" + file.read_bytes()).hexdigest() for name, file in modules.items()}
+    current = {_imports_key(name, file.read_bytes()) for name, file in modules.items()}
     _read_imports_index(version)  # what other processes wrote meanwhile
     kept = {k: v for k, v in _IMPORTS.items() if k in current}
     try:
