@@ -635,7 +635,9 @@ def test_whole_body_gradient_through_dynamics_matches_finite_differences(subject
 # ---------------------------------------------------------------------- one subject, several trials
 @pytest.mark.slow
 def test_trials_of_one_subject_share_the_segments_and_keep_their_own_corrections():
-    """`fit_trials`: the walking trial given twice is one subject's two trials. The segments are
+    """`fit_trials`: the walking trial given twice is one subject's two trials, three steps of
+    the dynamics pass (run to its end on one trial by tests/test_pipeline_walking.py) halving
+    every axis's peak residual force. The segments are
     fitted once for both (one report, one set of masses, the total held), each trial gets its
     own corrections, and since the two trials are the same, so are their corrections and fitted
     tables (the normal equations are symmetric in the trials); each trial runs through the
@@ -644,13 +646,14 @@ def test_trials_of_one_subject_share_the_segments_and_keep_their_own_corrections
     from gaitjax.examples import walking_example
 
     result = walking_example().analyze()
-    (a, fit_a), (b, fit_b) = fitting.fit_trials([result, result], free=("mass", "com", "driver_spline"))
-    assert fit_a.report is fit_b.report and fit_a.masses == fit_b.masses
+    (a, fit_a), (b, fit_b) = fitting.fit_trials([result, result], free=("mass", "com", "driver_spline"), steps=3)
+    assert fit_a.report is fit_b.report and fit_a.masses == fit_b.masses and fit_a.report.steps == 3
     assert len(fit_a.report.params.driver_spline) == 2
     assert sum(m for _, m in fit_a.masses.values()) == pytest.approx(72.6, rel=1e-12)
     np.testing.assert_allclose(a.variants["fitted"].q, b.variants["fitted"].q, atol=1e-9)
     np.testing.assert_allclose(a.dynamics["fitted"].moment, b.dynamics["fitted"].moment, atol=1e-6)
-    assert np.all(np.array(fit_a.residuals["after"]["force_peak_n"]) <= 10.0)
+    before, after = (np.array(fit_a.residuals[k]["force_peak_n"]) for k in ("before", "after"))
+    assert np.all(after < 0.5 * before), (before, after)
     before = programs.stats()["compiled"]
     fitting.fit_subject(result, free=("mass", "com", "driver_spline"), steps=1)
     assert programs.stats()["compiled"] == before

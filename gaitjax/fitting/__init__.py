@@ -7,9 +7,9 @@ problem = fitting.fit_problem(model, trials, inertia=inertia, free=("lengths", "
 report = fitting.fit(problem, steps=200)            # any optax optimizer: optimizer=...
 report = fitting.fit_least_squares(problem)         # or Levenberg–Marquardt on the residuals
 model, inertia = problem.apply(report.params)
-fitted, how = fitting.fit_subject(result)           # a lab trial's segment masses and COMs
-fitted, how = fitting.fit_subject(result, free=("mass", "com", "driver_spline"))  # the dynamics pass
-pairs = fitting.fit_trials([walk1, walk2], free=("mass", "com", "driver_spline"))  # one subject, shared segments
+fitted, how = fitting.fit_subject(result)           # the dynamics pass of a lab trial
+fitted, how = fitting.fit_subject(result, free=("mass", "com"))  # its segment masses and COMs alone
+pairs = fitting.fit_trials([walk1, walk2])          # one subject: shared segments, each trial's corrections
 ```
 """
 

@@ -173,7 +173,7 @@ def _problem(results, free, knot_spacing: float):
 def fit_subject(
     result: Result,
     *,
-    free=("mass", "com"),
+    free=FIT_KINDS["motion"],
     steps: int | None = None,
     optimizer=None,
     knot_spacing: float = KNOT_SPACING,
@@ -183,16 +183,16 @@ def fit_subject(
     Gauss–Newton steps through the whole pipeline (`fit_problem`: projection, velocities,
     accelerations, multipliers, with implicit derivatives).
 
-    With ``free=("mass", "com", "driver_spline")`` (the dynamics pass of the module docstring;
-    ``gaitjax analyze --fit``)
-    the objective weighs the base residuals of the frames where every stance foot is on a plate
-    (`gaitjax.pipeline.checks.measured_frames`) against the markers and the priors; the total
-    mass is held. The returned `Result` keeps every unfitted variant as it was and adds the
-    ``fitted`` variant: the corrected kinematics, with its inverse dynamics under the fitted
-    masses and centres of mass (`Result.dynamics["fitted"]`; `SubjectFit.changes` has the
-    fitted inertia's numbers). Without ``driver_spline`` (the default ``free=("mass", "com")``) the segments
-    alone are fitted to the ``mass_orthogonal`` variant's residuals over the whole trial, and
-    the returned `Result` has the fitted inertia in every variant.
+    By default (``free=("mass", "com", "driver_spline")``, the dynamics pass of the module
+    docstring; ``gaitjax analyze --fit``) the objective weighs the base residuals of the frames
+    where every stance foot is on a plate (`gaitjax.pipeline.checks.measured_frames`) against
+    the markers and the priors; the total mass is held. The returned `Result` keeps every
+    unfitted variant as it was and adds the ``fitted`` variant: the corrected kinematics, with
+    its inverse dynamics under the fitted masses and centres of mass (`Result.dynamics["fitted"]`;
+    `SubjectFit.changes` has the fitted inertia's numbers). With ``free=("mass", "com")``
+    (``--fit segments``) the segments alone are fitted to the ``mass_orthogonal`` variant's
+    residuals over the whole trial, and the returned `Result` has the fitted inertia in every
+    variant.
 
     `steps`: the dynamics pass's most Levenberg–Marquardt steps (`fit_least_squares`, default
     `PASS_STEPS`), or optimizer steps of `optimizer` (default 150); `optimizer`: any optax
@@ -205,7 +205,7 @@ def fit_subject(
 def fit_trials(
     results: Sequence[Result],
     *,
-    free=("mass", "com"),
+    free=FIT_KINDS["motion"],
     steps: int | None = None,
     optimizer=None,
     knot_spacing: float = KNOT_SPACING,
