@@ -32,6 +32,7 @@ from .projection import frame_kinematics, project, project_unrolled
 from .subject import (
     FIT_KINDS,
     PASS_BOUNDS,
+    PASS_RTOL,
     PASS_STEPS,
     PASS_WEIGHTS,
     SUBJECT_BOUNDS,
@@ -48,6 +49,7 @@ __all__ = [
     "KINDS",
     "KNOT_SPACING",
     "PASS_BOUNDS",
+    "PASS_RTOL",
     "PASS_STEPS",
     "PASS_WEIGHTS",
     "SUBJECT_BOUNDS",
