@@ -141,9 +141,7 @@ def run_case(wb, exact, loads, true_moment, noise: float, hip: float, weights: d
 
     pass_ = problem(wrong)
     start = time.perf_counter()
-    report = fitting.fit_least_squares(
-        pass_, steps=fitting.PASS_STEPS, rtol=fitting.PASS_RTOL, bounds=pass_.bounds(**fitting.PASS_BOUNDS)
-    )
+    report = fitting.fit_least_squares(pass_, steps=fitting.PASS_STEPS, bounds=pass_.bounds(**fitting.PASS_BOUNDS))
     seconds = time.perf_counter() - start
 
     def dynamics(p, params):

@@ -530,10 +530,7 @@ def _analyze_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--fit-steps",
         type=int,
-        help=(
-            "most Levenberg–Marquardt steps of the dynamics pass (default 15; it stops at a step that lowers the "
-            "objective by less than 1 %%), or Adam steps of --fit segments (150)"
-        ),
+        help="most Levenberg–Marquardt steps of the dynamics pass (default 15), or Adam steps of --fit segments (150)",
     )
     parser.add_argument(
         "--uncertainty",

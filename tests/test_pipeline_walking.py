@@ -13,7 +13,6 @@ import os
 import numpy as np
 import pytest
 
-from gaitjax import fitting
 from gaitjax.cli import main
 from gaitjax.io import read_sto
 from gaitjax.models import whole_body, whole_body_topology
@@ -70,8 +69,7 @@ def test_dynamics_pass_lowers_the_measured_residuals_and_keeps_the_unfitted_tabl
     10 N peak and 5 N RMS on every axis and the moments within 15 N·m peak and 6 N·m RMS (OpenSim's
     residual reduction on this trial: 4.6 / 19.7 / 3.8 N and 18.5 / 7.7 / 15.0 N·m peak), the
     markers are followed as well as before (+5 mm at most), no joint angle moves by more than 1°
-    RMS, the fit stops once a step gains less than 1 % of the objective, the unfitted tables are
-    written unchanged and the fitted ones beside them."""
+    RMS, the unfitted tables are written unchanged and the fitted ones beside them."""
     out = tmp_path / "pass"
     assert main(["analyze", "--example", "walking", "--fit", "--out", str(out)]) == 0
     fit = json.loads((out / "fit.json").read_text())
@@ -84,7 +82,6 @@ def test_dynamics_pass_lowers_the_measured_residuals_and_keeps_the_unfitted_tabl
     change = fit["driver_rms_change"]["per_driver"]
     assert max(v for k, v in change.items() if not k.startswith("pelvis_t")) <= 1.0
     assert abs(fit["total_mass_kg"]["fitted"] - 72.6) < 1e-6
-    assert fit["status"] == "converged" and fit["steps"] < fitting.PASS_STEPS  # stopped by PASS_RTOL
     for name in ("moments.csv", "kinematics.csv"):
         assert (out / name).read_bytes() == (walking[0] / name).read_bytes(), name
     names, fitted = _header(out / "moments_fitted.csv")

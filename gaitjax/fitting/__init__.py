@@ -32,7 +32,6 @@ from .projection import frame_kinematics, project, project_unrolled
 from .subject import (
     FIT_KINDS,
     PASS_BOUNDS,
-    PASS_RTOL,
     PASS_STEPS,
     PASS_WEIGHTS,
     SUBJECT_BOUNDS,
@@ -49,7 +48,6 @@ __all__ = [
     "KINDS",
     "KNOT_SPACING",
     "PASS_BOUNDS",
-    "PASS_RTOL",
     "PASS_STEPS",
     "PASS_WEIGHTS",
     "SUBJECT_BOUNDS",

@@ -23,9 +23,9 @@ blocks summed):
 
 ``JᵣᵀJᵣ`` is assembled frame by frame: banded in each trial's coefficients (bandwidth
 ``4 n_dof − 1``), dense in the whole-subject entries, and solved by a banded Cholesky
-factorization and a Schur complement. A step costs about ten gradients of the objective (its normal
-equations 0.65 s on the walking example, whose dynamics pass stops after six steps) and does
-the work of many first-order ones.
+factorization and a Schur complement. A step costs about ten gradients of the objective (0.8
+s against 0.1 s on the walking example, whose dynamics pass takes 15 steps) and does the work
+of many first-order ones.
 """
 
 from __future__ import annotations

@@ -35,8 +35,6 @@ from .objective import KNOT_SPACING, Weights, fit_problem, make_trial
 __all__ = [
     "FIT_KINDS",
     "PASS_BOUNDS",
-    "PASS_RTOL",
-    "PASS_STEPS",
     "PASS_WEIGHTS",
     "SAME_SUBJECT_LENGTHS",
     "SUBJECT_BOUNDS",
@@ -58,12 +56,8 @@ PASS_WEIGHTS = Weights(
     tracking=1.0, force=100.0, moment=3.0, prior=1e-3, priors=(("mass", 0.1), ("com", 0.1), ("driver_spline", 3e-3))
 )
 PASS_BOUNDS = dict(mass=(0.75, 1.25), com=0.03, driver_spline=0.1)
-#: The dynamics pass's most Levenberg–Marquardt steps (`fit_least_squares`), and its stop: a
-#: step that lowers the objective by less than `PASS_RTOL` of it. On the walking example the
-#: objective falls 389 → 10.6 in four steps; eleven more take it to 10.0 and move no axis's
-#: peak residual force by as much as 1 N.
+#: The dynamics pass's most Levenberg–Marquardt steps (`fit_least_squares`).
 PASS_STEPS = 15
-PASS_RTOL = 1e-2
 #: What ``gaitjax analyze --fit`` and a manifest's ``fit`` name: the kinds each fits.
 FIT_KINDS = {"motion": ("mass", "com", "driver_spline"), "segments": ("mass", "com")}
 #: `fit_trials`: trials of one subject, each calibrated on its own frames, differ in segment
@@ -201,9 +195,8 @@ def fit_subject(
     variant.
 
     `steps`: the dynamics pass's most Levenberg–Marquardt steps (`fit_least_squares`, default
-    `PASS_STEPS`; it stops at a step that lowers the objective by less than `PASS_RTOL` of it),
-    or optimizer steps of `optimizer` (default 150); `optimizer`: any optax transformation
-    (`fit`; the segments alone default to Adam, cosine-decayed).
+    `PASS_STEPS`), or optimizer steps of `optimizer` (default 150); `optimizer`: any optax
+    transformation (`fit`; the segments alone default to Adam, cosine-decayed).
     **Returns:** ``(Result, SubjectFit)``."""
     options = dict(free=free, steps=steps, optimizer=optimizer, knot_spacing=knot_spacing, progress=progress)
     return fit_trials([result], **options)[0]
@@ -232,7 +225,7 @@ def fit_trials(
         progress("fit (compiling the objective's Jacobian)")
     problem, bounds, loads = _problem(results, free, knot_spacing)
     if "driver_spline" in free and optimizer is None:
-        report = fit_least_squares(problem, steps=steps or PASS_STEPS, bounds=bounds, rtol=PASS_RTOL, progress=progress)
+        report = fit_least_squares(problem, steps=steps or PASS_STEPS, bounds=bounds, progress=progress)
     else:
         report = fit(problem, optimizer=optimizer, steps=steps or 150, bounds=bounds)
     inertias = [problem.apply(report.params, i)[1] for i in range(len(results))]  # each trial's table, fitted
