@@ -652,8 +652,8 @@ def test_trials_of_one_subject_share_the_segments_and_keep_their_own_corrections
     assert sum(m for _, m in fit_a.masses.values()) == pytest.approx(72.6, rel=1e-12)
     np.testing.assert_allclose(a.variants["fitted"].q, b.variants["fitted"].q, atol=1e-9)
     np.testing.assert_allclose(a.dynamics["fitted"].moment, b.dynamics["fitted"].moment, atol=1e-6)
-    before, after = (np.array(fit_a.residuals[k]["force_peak_n"]) for k in ("before", "after"))
-    assert np.all(after < 0.5 * before), (before, after)
+    peak_before, peak_after = (np.array(fit_a.residuals[k]["force_peak_n"]) for k in ("before", "after"))
+    assert np.all(peak_after < 0.5 * peak_before), (peak_before, peak_after)
     before = programs.stats()["compiled"]
     fitting.fit_subject(result, free=("mass", "com", "driver_spline"), steps=1)
     assert programs.stats()["compiled"] == before
