@@ -450,10 +450,11 @@ def test_a_fit_of_another_subject_and_trial_length_compiles_nothing(pendulum_tri
     """The optimizer step and the objective take the problem as an argument (the residuals'
     scales, from the subject's weight, among its data), and the programs see a trial padded to
     its length bucket: making and fitting another subject's trial (10 % heavier; other motion,
-    noise and loads, 15 frames instead of 12) with the same optimizer runs the programs of the first fit,
-    and the fit still works (the objective falls). The padding weighs nothing: the programs'
-    objective and gradient are those of the trial's own frames, computed without padding (the
-    objective traced into the caller's program, as under `jax.grad` of a closed-over problem)."""
+    noise and loads, 15 frames instead of 12) with the same optimizer, or with the default one of
+    as many steps, runs the programs of the first fit, and the fit still works (the objective
+    falls). The padding weighs nothing: the programs' objective and gradient are those of the
+    trial's own frames, computed without padding (the objective traced into the caller's
+    program, as under `jax.grad` of a closed-over problem)."""
     tree, trial, inertia = pendulum_trial
     t = np.arange(15) / 50.0
     assert fitting.FRAME_BUCKET >= 15 and np.allclose(np.diff(trial.t), 1 / 50.0)
@@ -463,7 +464,9 @@ def test_a_fit_of_another_subject_and_trial_length_compiles_nothing(pendulum_tri
     data = as_data(tree, X, noise=0.003, seed=9)
     heavier = BodyInertia(1.1 * inertia.mass, inertia.com, 1.1 * inertia.inertia)
     optimizer = optax.adam(0.05)
-    fitting.fit(fitting.fit_problem(tree.model, [trial], inertia=inertia, free=INERTIAL), optimizer=optimizer, steps=3)
+    first = fitting.fit_problem(tree.model, [trial], inertia=inertia, free=INERTIAL)
+    fitting.fit(first, optimizer=optimizer, steps=3)
+    fitting.fit(first, steps=3)
     compiles = []
 
     def listen(event, duration, **kwargs):
@@ -475,11 +478,12 @@ def test_a_fit_of_another_subject_and_trial_length_compiles_nothing(pendulum_tri
         other = fitting.make_trial(tree.topology, data, t, loads)
         problem = fitting.fit_problem(tree.model, [other], inertia=heavier, free=INERTIAL)
         report = fitting.fit(problem, optimizer=optimizer, steps=3)
+        default = fitting.fit(problem, steps=3)
         value, grad = problem.value_and_grad(report.params)
     finally:
         jax.monitoring.unregister_event_duration_listener(listen)
     assert compiles == []
-    assert report.history[-1] < report.history[0]
+    assert report.history[-1] < report.history[0] and default.history[-1] < default.history[0]
     own = jax.jit(jax.value_and_grad(problem.value))(report.params)  # in this trace: not padded
     np.testing.assert_allclose(value, own[0], rtol=1e-12)
     for kind, g in grad.items():

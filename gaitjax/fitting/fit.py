@@ -16,7 +16,7 @@ print(report.summary()); model, inertia = problem.apply(report.params)
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import partial
+from functools import lru_cache, partial
 
 import jax
 import jax.numpy as jnp
@@ -93,9 +93,11 @@ class FitReport:
         return "\n".join(lines)
 
 
+@lru_cache(maxsize=16)
 def default_optimizer(steps: int) -> optax.GradientTransformation:
     """Adam, learning rate 0.1 (scaled units: 1 mm for a length) decaying by a cosine to
-    10⁻³ over `steps`."""
+    10⁻³ over `steps`; one object per `steps`, so that every fit of that many steps runs one
+    compiled optimizer step."""
     return optax.adam(optax.cosine_decay_schedule(0.1, max(steps, 1), alpha=0.01))
 
 
@@ -106,10 +108,11 @@ def _floats(terms) -> dict[str, float]:
 @partial(jax.jit, static_argnames="optimizer")
 def _step(problem: FitProblem, bounds: Bounds, z, state, value, grad_p, *, optimizer):
     """One optimizer step in scaled units, projected into `bounds`: ``(z, state, moved)``.
-    Compiled once per optimizer and problem structure: the problem and the bounds are arguments,
-    not constants, and `fit` gives it the problem `FitProblem.padded`, so a fit of another
-    subject or of a trial in the same length bucket reuses the program (and JAX's persistent
-    cache can serve it to another process)."""
+    Compiled once per optimizer object (optax's transformations are closures, compared by
+    identity: a new ``optax.adam(0.1)`` is another program) and problem structure: the problem
+    and the bounds are arguments, not constants, and `fit` gives it the problem
+    `FitProblem.padded`, so a fit of another subject or of a trial in the same length bucket
+    reuses the program (and JAX's persistent cache can serve it to another process)."""
     grad = grad_p.map(lambda _, g, s: g * s, problem.scales)  # ∂J/∂z
     kwargs = {}
     if isinstance(optimizer, optax.GradientTransformationExtraArgs):
@@ -151,6 +154,8 @@ def fit(
       the problem's free kinds.
     - `optimizer`: any optax `GradientTransformation` (default `default_optimizer(steps)`);
       those needing ``value``, ``grad`` and ``value_fn`` (e.g. `optax.lbfgs`) receive them.
+      Its step is compiled once per optimizer object: give later fits the same object (a
+      fresh ``optax.lbfgs()``, whose line search evaluates the objective, compiles again).
     - `steps`: at most this many optimizer steps.
     - `bounds`: `Bounds` on the parameters (default `problem.bounds()`).
     - `rtol`, `patience`: converged when the relative change of the objective stays below
