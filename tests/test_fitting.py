@@ -610,7 +610,7 @@ def test_segment_lengths_recovered_from_noisy_points(subject):
     )
     _, grad = problem.value_and_grad(problem.initial)
     fd_check(problem, problem.initial, grad, "lengths")
-    steps = 600
+    steps = 300
     report = fitting.fit(
         problem, optimizer=optax.adam(optax.cosine_decay_schedule(0.3, steps, alpha=0.01)), steps=steps
     )

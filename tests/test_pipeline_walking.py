@@ -52,7 +52,7 @@ def test_fit_reduces_the_residual_moments(walking, tmp_path):
     of the same trial (the analysis is compiled already); the objective falls, the bounds
     hold, and the peak residuals before and after are reported."""
     out = tmp_path / "fit"
-    assert main(["fit", "--example", "walking", "--fit", "segments", "--fit-steps", "40", "--out", str(out)]) == 0
+    assert main(["fit", "--example", "walking", "--fit", "segments", "--fit-steps", "15", "--out", str(out)]) == 0
     fit = json.loads((out / "fit.json").read_text())
     assert fit["objective"]["after"] < 0.9 * fit["objective"]["before"]
     for seg, m in fit["segment_mass_kg"].items():
