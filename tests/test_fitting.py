@@ -417,9 +417,9 @@ def test_body_parameters_fitted_on_part_of_a_trial_lower_the_residuals_of_the_re
     _, fitted = half.apply(fitting.fit_least_squares(half, bounds=half.bounds(mass=(0.5, 1.5), com=0.05)).params)
     rest = replace(trial, residual_frames=jnp.asarray(~first, float))
 
-    def refit(inertia):  # (J, base force RMS of the held-out half)
-        motion = fitting.fit_problem(tree.model, [rest], inertia=inertia, free=("driver_spline",))
-        report = fitting.fit_least_squares(motion)
+    def refit(inertia):  # (J, base force RMS of the held-out half): the segments held by their bounds
+        motion = fitting.fit_problem(tree.model, [rest], inertia=inertia, free=problem.free)
+        report = fitting.fit_least_squares(motion, bounds=motion.bounds(mass=(1.0, 1.0), com=0.0))
         out = motion.evaluate(report.params)[0]
         return report.history[-1], float(np.sqrt(np.mean(np.asarray(out["base_force"])[~first] ** 2)))
 
