@@ -119,6 +119,10 @@ def _write(tmp_path, text: str) -> Path:
         (('cutoff = "residual"', 'cutoff = "residual"\nmass_cv = "high"'), r"mass_cv must be a number"),
         (("mass = 80.0", 'mass = 80.0\nfit = "all"'), r"line 20 \(\[subjects.S02\] fit\): fit must be one of"),
         (("mass = 70.0", 'mass = 70.0\nfit = "motion"'), r"line 35 .*subject 'S03'.s fit needs the whole-body model"),
+        (("mass = 80.0", "mass = 80.0\nfit_steps = 5"), r"line 20 \(\[subjects.S02\] fit_steps\): fit_steps needs"),
+        (("mass = 80.0", 'mass = 80.0\nfit = "motion"\nfit_steps = 0'), r"fit_steps must be at least 1, got 0"),
+        (("mass = 80.0", 'mass = 80.0\nfit = "motion"\nfit_steps = 2.5'), r"fit_steps must be a whole number, got 2.5"),
+        (('cutoff = "residual"', 'cutoff = "residual"\nsamples = "many"'), r"samples must be a whole number"),
     ],
 )
 def test_bad_manifests_are_refused_naming_the_line(tmp_path, change, message):
@@ -408,6 +412,7 @@ height = 1.8
 static = "subject01_static.trc"
 marker_map = "opensim-gait2354"
 fit = "motion"
+fit_steps = 6
 
 [subjects.S01.trials.walk1]
 markers = "subject01_walk1.trc"
@@ -434,16 +439,18 @@ def test_a_fitted_subject_shares_its_segments_over_its_trials(sequential, study,
     """A manifest's ``fit = "motion"``: the subject's two trials are fitted together (one set of
     segment masses, written once for the subject; each trial its own corrections), each trial's
     folder holds what ``gaitjax analyze --fit`` writes with its unfitted tables exactly as an
-    unfitted cohort's, and on the measured frames the peak residual forces fall sevenfold, below
-    the worst axis of OpenSim's residual reduction on the clean trial alone (19.7 N). A trial
-    its plausibility checks flag is written unfitted, left out of the fit, and says so. A
-    fitted subject's trial is complete only for the inputs of all the subject's trials."""
+    unfitted cohort's, and on the measured frames, in the six steps its ``fit_steps`` allows, the
+    peak residual forces fall fivefold, below the worst axis of OpenSim's residual reduction on
+    the clean trial alone (19.7 N). A trial its plausibility checks flag is written unfitted,
+    left out of the fit, and says so. A fitted subject's trial is complete only for the inputs
+    of all the subject's trials and the fit's steps."""
     (study / "fitted.toml").write_text(FITTED)
     cohort = batch.run(study / "fitted.toml", tmp_path, progress=False)
     rows = {f"{r['subject']}/{r['trial']}": r for r in cohort.rows}
     assert [rows[n]["status"] for n in ("S01/walk1", "S01/noisy")] == ["ok", "ok"]
     fits = {t: json.loads((tmp_path / "S01" / t / "fit.json").read_text()) for t in ("walk1", "noisy")}
     assert fits["walk1"]["segment_mass_kg"] == fits["noisy"]["segment_mass_kg"]  # shared
+    assert fits["walk1"]["steps"] == 6
     assert sum(m["fitted"] for m in fits["walk1"]["segment_mass_kg"].values()) == pytest.approx(72.6, rel=1e-9)
     subject_toml = (tmp_path / "S01" / "fit_segments.toml").read_text()
     for trial in ("walk1", "noisy"):
@@ -453,7 +460,7 @@ def test_a_fitted_subject_shares_its_segments_over_its_trials(sequential, study,
         np.testing.assert_array_equal(_moments(folder), _moments(sequential.out / "S01" / trial))  # unfitted kept
         residuals = fits[trial]["base_residuals"]
         after, before = (np.array(residuals[k]["force_peak_n"]) for k in ("after", "before"))
-        assert np.all(after <= 19.7) and np.all(after <= 0.15 * before), (trial, after, before)
+        assert np.all(after <= 19.7) and np.all(after <= 0.2 * before), (trial, after, before)
         assert float(rows[f"S01/{trial}"]["fit_residual_force_peak_n"]) == after.max()
     walk, noisy = (np.loadtxt(tmp_path / "S01" / t / "moments_fitted.csv", delimiter=",", skiprows=1) for t in fits)
     assert np.abs(walk - noisy).max() > 0  # each trial its own corrections
@@ -467,6 +474,8 @@ def test_a_fitted_subject_shares_its_segments_over_its_trials(sequential, study,
     digest = batch.input_digest(specs[0], fitted_with=specs)
     other = replace(specs[1], markers=study / "subject01_walk1.trc")
     assert batch.input_digest(specs[0], fitted_with=(specs[0], other)) != digest  # the other trial changed
+    steps = [replace(s, fit_steps=15) for s in specs]
+    assert batch.input_digest(steps[0], fitted_with=steps) != digest  # another fit
     assert batch.input_digest(specs[0]) != digest
 
 

@@ -21,6 +21,7 @@ segments = "S01/segments.toml"  # optional: measured segment properties
 fit = "motion"                  # optional: the dynamics pass over all the subject's trials together
                                 # (segments shared, corrections per trial; gaitjax.fitting.fit_trials),
                                 # "segments" (masses and centres of mass alone) or "off" (default)
+fit_steps = 15                  # optional: the fit's most steps, as gaitjax analyze --fit-steps
 
 [subjects.S01.trials.walk1]
 markers = "S01/walk1.trc"       # .c3d, .trc or .csv (required)
@@ -51,6 +52,7 @@ _SUBJECT_KEYS = {
     "marker_map": str,
     "segments": Path,
     "fit": str,
+    "fit_steps": int,
     "trials": dict,
 }
 _FITS = ("off", "motion", "segments")  # gaitjax.fitting.FIT_KINDS, or none
@@ -97,6 +99,7 @@ class TrialSpec:
     samples: int = 100
     noise: tuple[tuple[str, float], ...] = ()
     fit: str = "off"
+    fit_steps: int | None = None
 
     @property
     def name(self) -> str:
@@ -155,6 +158,11 @@ def load_manifest(path) -> Manifest:
                 raise where.error(header, key, f"{key} must be positive, got {spec[key]}")
         if spec.get("fit", "off") not in _FITS:
             raise where.error(header, "fit", f"fit must be one of {_FITS}, got {spec['fit']!r}")
+        if "fit_steps" in spec:
+            if spec.get("fit", "off") == "off":
+                raise where.error(header, "fit_steps", 'fit_steps needs a fit: add fit = "motion" (or "segments")')
+            if spec["fit_steps"] < 1:
+                raise where.error(header, "fit_steps", f"fit_steps must be at least 1, got {spec['fit_steps']}")
         if not spec.get("trials"):
             raise where.error(header, None, f"subject {subject!r} has no [subjects.{subject}.trials.<name>] tables")
         for name, trial in spec["trials"].items():
@@ -208,6 +216,7 @@ def load_manifest(path) -> Manifest:
                     height=float(spec["height"]),
                     marker_map=marker_map,
                     fit=spec.get("fit", "off"),
+                    fit_steps=spec.get("fit_steps"),
                     noise=noise,
                     **files,
                     **options,
@@ -235,6 +244,8 @@ def _section(table: dict, allowed: dict, header: str, where: _Locator) -> dict:
             raise where.error(header, key, f"{key} must be a number, got {value!r}")
         if kind in (str, Path) and not isinstance(value, str):
             raise where.error(header, key, f"{key} must be a string, got {value!r}")
+        if kind is int and not (isinstance(value, int) and not isinstance(value, bool)):
+            raise where.error(header, key, f"{key} must be a whole number, got {value!r}")
         if kind is dict and not isinstance(value, dict):
             raise where.error(header, key, f"{key} must be a table")
         number = isinstance(value, (int, float)) and not isinstance(value, bool)

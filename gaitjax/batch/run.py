@@ -205,7 +205,8 @@ def analyze_subject(specs: tuple[TrialSpec, ...], out: str, *, plots: bool = Fal
         notes[name] = f"left out of the fit of subject {subject}: its plausibility checks flagged it"
     if fitted:
         try:
-            pairs = fit_trials([results[name] for name in fitted], free=FIT_KINDS[specs[0].fit])
+            trials = [results[name] for name in fitted]
+            pairs = fit_trials(trials, free=FIT_KINDS[specs[0].fit], steps=specs[0].fit_steps)
         except Exception as e:  # noqa: BLE001  (the trials are still written, unfitted)
             error = f"the fit of subject {subject}: {type(e).__name__}: {e}"
         else:
@@ -288,7 +289,7 @@ def _write_text(path: Path, text: str) -> None:
 def input_digest(spec: TrialSpec, fitted_with: tuple[TrialSpec, ...] = ()) -> str:
     """A SHA-256 of everything a trial's outputs depend on: the contents of its files (markers,
     forces and a ``.mot``'s ``.xml``, static trial, segments, a marker map's TOML), the subject's
-    mass, height and fit, the options (model, side, cut-off, axes, units, map) and gaitjax's
+    mass, height, fit and its steps, the options (model, side, cut-off, axes, units, map) and gaitjax's
     version; for a fitted subject's trial, also the digests of every trial `fitted_with` it.
     A trial is complete only for the digest its ``status.json`` records."""
     files = {k: getattr(spec, k) for k in ("markers", "forces", "static", "segments")}
@@ -305,6 +306,8 @@ def input_digest(spec: TrialSpec, fitted_with: tuple[TrialSpec, ...] = ()) -> st
         },
         "gaitjax": _version(),
     }
+    if spec.fit_steps is not None:  # only where given: the digests of trials without it stay as they were
+        what["options"]["fit_steps"] = spec.fit_steps
     if fitted_with:
         what["fitted_with"] = [input_digest(other) for other in fitted_with]
     return hashlib.sha256(json.dumps(what, sort_keys=True, default=str).encode()).hexdigest()
