@@ -382,14 +382,15 @@ def _moments(problem, params, loads):
 
 
 def test_dynamics_pass_recovers_the_true_joint_moments(synthetic_pass):
-    """From a table 20 % and 2 cm off, the dynamics pass brings the joint moments' RMS error
-    against the exact ones down at least fourfold. Identifiable, and moved toward the truth: the links'
-    masses (2.4 → 2.19 kg of 2.0, 1.2 → 1.29 kg of 1.5). Not identified by this one trial: the centres of mass (2 cm
-    off, they end between 0.3 and 2.3 cm off: with the masses they trade against each other and
-    the corrections, as the first moments ``m c`` do), which the test does not assert."""
+    """From a table 20 % and 2 cm off, ten steps of the dynamics pass bring the joint moments' RMS
+    error against the exact ones down at least fourfold (7.05 → 1.65 N·m). Identifiable, and moved
+    toward the truth: the links' masses (2.4 → 2.20 kg of 2.0, 1.2 → 1.28 kg of 1.5). Not
+    identified by this one trial: the centres of mass (2 cm off, they end 0.6–2.2 cm off on each
+    axis: with the masses they trade against each other and the corrections, as the first moments
+    ``m c`` do), which the test does not assert."""
     tree, problem, truth, true_moment = synthetic_pass
     loads = problem.trials[0].loads
-    report = fitting.fit_least_squares(problem, bounds=problem.bounds(mass=(0.5, 1.5), com=0.05))
+    report = fitting.fit_least_squares(problem, steps=10, bounds=problem.bounds(mass=(0.5, 1.5), com=0.05))
     joints = [i for i, d in enumerate(tree.topology.drivers) if d.kind == "angle"]
 
     def error(params):
@@ -409,17 +410,18 @@ def test_body_parameters_fitted_on_part_of_a_trial_lower_the_residuals_of_the_re
     """No overfitting: masses and centres of mass fitted with the residual terms on the first
     half of the frames, then held while the second half's motion alone is corrected, leave that
     half (which the first fit never saw) a lower objective and base residual than the table
-    does (1.02 → 0.94 N RMS: the corrections absorb most of what wrong segments leave)."""
+    does (1.02 → 0.93 N RMS: the corrections absorb most of what wrong segments leave)."""
     tree, problem, truth, _ = synthetic_pass
     trial = problem.trials[0]
     first = np.arange(len(trial.t)) < len(trial.t) // 2
     half = replace(problem, trials=(replace(trial, residual_frames=jnp.asarray(first, float)),))
-    _, fitted = half.apply(fitting.fit_least_squares(half, bounds=half.bounds(mass=(0.5, 1.5), com=0.05)).params)
+    report = fitting.fit_least_squares(half, steps=15, bounds=half.bounds(mass=(0.5, 1.5), com=0.05))
+    _, fitted = half.apply(report.params)
     rest = replace(trial, residual_frames=jnp.asarray(~first, float))
 
     def refit(inertia):  # (J, base force RMS of the held-out half): the segments held by their bounds
         motion = fitting.fit_problem(tree.model, [rest], inertia=inertia, free=problem.free)
-        report = fitting.fit_least_squares(motion, bounds=motion.bounds(mass=(1.0, 1.0), com=0.0))
+        report = fitting.fit_least_squares(motion, steps=15, bounds=motion.bounds(mass=(1.0, 1.0), com=0.0))
         out = motion.evaluate(report.params)[0]
         return report.history[-1], float(np.sqrt(np.mean(np.asarray(out["base_force"])[~first] ** 2)))
 
