@@ -412,7 +412,7 @@ height = 1.8
 static = "subject01_static.trc"
 marker_map = "opensim-gait2354"
 fit = "motion"
-fit_steps = 6
+fit_steps = 15
 
 [subjects.S01.trials.walk1]
 markers = "subject01_walk1.trc"
@@ -439,8 +439,8 @@ def test_a_fitted_subject_shares_its_segments_over_its_trials(sequential, study,
     """A manifest's ``fit = "motion"``: the subject's two trials are fitted together (one set of
     segment masses, written once for the subject; each trial its own corrections), each trial's
     folder holds what ``gaitjax analyze --fit`` writes with its unfitted tables exactly as an
-    unfitted cohort's, and on the measured frames, in the six steps its ``fit_steps`` allows, the
-    peak residual forces fall fivefold, below the worst axis of OpenSim's residual reduction on
+    unfitted cohort's, and on the measured frames, in the 15 steps its ``fit_steps`` allows, the
+    peak residual forces fall sevenfold, below the worst axis of OpenSim's residual reduction on
     the clean trial alone (19.7 N). A trial its plausibility checks flag is written unfitted,
     left out of the fit, and says so. A fitted subject's trial is complete only for the inputs
     of all the subject's trials and the fit's steps."""
@@ -450,7 +450,7 @@ def test_a_fitted_subject_shares_its_segments_over_its_trials(sequential, study,
     assert [rows[n]["status"] for n in ("S01/walk1", "S01/noisy")] == ["ok", "ok"]
     fits = {t: json.loads((tmp_path / "S01" / t / "fit.json").read_text()) for t in ("walk1", "noisy")}
     assert fits["walk1"]["segment_mass_kg"] == fits["noisy"]["segment_mass_kg"]  # shared
-    assert fits["walk1"]["steps"] == 6
+    assert fits["walk1"]["steps"] == 15
     assert sum(m["fitted"] for m in fits["walk1"]["segment_mass_kg"].values()) == pytest.approx(72.6, rel=1e-9)
     subject_toml = (tmp_path / "S01" / "fit_segments.toml").read_text()
     for trial in ("walk1", "noisy"):
@@ -460,7 +460,7 @@ def test_a_fitted_subject_shares_its_segments_over_its_trials(sequential, study,
         np.testing.assert_array_equal(_moments(folder), _moments(sequential.out / "S01" / trial))  # unfitted kept
         residuals = fits[trial]["base_residuals"]
         after, before = (np.array(residuals[k]["force_peak_n"]) for k in ("after", "before"))
-        assert np.all(after <= 19.7) and np.all(after <= 0.2 * before), (trial, after, before)
+        assert np.all(after <= 19.7) and np.all(after <= 0.15 * before), (trial, after, before)
         assert float(rows[f"S01/{trial}"]["fit_residual_force_peak_n"]) == after.max()
     walk, noisy = (np.loadtxt(tmp_path / "S01" / t / "moments_fitted.csv", delimiter=",", skiprows=1) for t in fits)
     assert np.abs(walk - noisy).max() > 0  # each trial its own corrections
@@ -474,22 +474,25 @@ def test_a_fitted_subject_shares_its_segments_over_its_trials(sequential, study,
     digest = batch.input_digest(specs[0], fitted_with=specs)
     other = replace(specs[1], markers=study / "subject01_walk1.trc")
     assert batch.input_digest(specs[0], fitted_with=(specs[0], other)) != digest  # the other trial changed
-    steps = [replace(s, fit_steps=15) for s in specs]
-    assert batch.input_digest(steps[0], fitted_with=steps) != digest  # another fit
+    shorter = [replace(s, fit_steps=6) for s in specs]
+    assert batch.input_digest(shorter[0], fitted_with=shorter) != digest  # another fit
     assert batch.input_digest(specs[0]) != digest
 
 
 @pytest.mark.slow
 def test_a_fit_that_fails_writes_its_trials_unfitted_and_is_tried_again(study, tmp_path, monkeypatch):
     """A subject whose fit raises: its trials are written unfitted, each row ``failed`` with the
-    fit's error, and a rerun runs the subject again."""
+    fit's error, and a rerun runs the subject again. The fit is asked for the manifest's
+    ``fit_steps``."""
+    asked = []
 
     def refuse(results, **options):
+        asked.append(options["steps"])
         raise RuntimeError("the projection did not converge at the start")
 
     monkeypatch.setattr(sys.modules["gaitjax.batch.run"], "fit_trials", refuse)
     manifest = study / "failing.toml"
-    manifest.write_text(FITTED.split("[subjects.S03]")[0])
+    manifest.write_text(FITTED.split("[subjects.S03]")[0].replace("fit_steps = 15", "fit_steps = 4"))
     first = batch.run(manifest, tmp_path, progress=False)
     assert [r["status"] for r in first.rows] == ["failed", "failed"]
     assert (
@@ -500,3 +503,4 @@ def test_a_fit_that_fails_writes_its_trials_unfitted_and_is_tried_again(study, t
         assert not (tmp_path / "S01" / trial / "fit.json").exists()
     assert not (tmp_path / "S01" / "fit_segments.toml").exists()
     assert batch.run(manifest, tmp_path, progress=False).skipped == ()
+    assert asked == [4, 4]
