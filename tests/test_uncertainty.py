@@ -8,18 +8,21 @@ mass by 5 % (total held) and its centre of mass by N(0, 1 cm) in the table the t
 analysed with. Each trial's own Monte Carlo (40 samples through the run's programs) gives its
 band.
 
-Measured (20 trials × 61 frames): the 90 % band covers the pipeline's noise-free answer in
-86 / 88 / 85 % of frames at the hip, knee and ankle (Gaussian band of the same SD: 90 / 90 /
-89 %), and the Monte Carlo SD (RMS 5.6 / 2.3 / 1.7 N·m) is within 4 % of the spread of the
-twenty trials' moments. The true moment is covered less (73 / 72 / 60 %): the band is that
-of the noise, and at 11.4 Hz the filter's own bias (RMS 6.8 / 2.9 / 5.1 N·m from the truth,
-the ankle's at heel strike and push-off) is larger than the noise's SD at the knee and ankle.
-Where that bias is under half the band's half-width (39–45 of the 61 frames) the truth is
-covered in 84 / 87 / 84 % of frames.
+Measured (20 trials × 61 frames): the 90 % band of these sources covers the pipeline's
+noise-free answer in 86 / 88 / 85 % of frames at the hip, knee and ankle (Gaussian band of the
+same SD: 90 / 90 / 89 %), and the Monte Carlo SD (RMS 5.6 / 2.3 / 1.7 N·m) is within 4 % of the
+spread of the twenty trials' moments. The true moment is covered less (73 / 72 / 60 %): at
+11.4 Hz the filter's own bias (RMS 6.8 / 2.9 / 5.1 N·m from the truth, the ankle's at heel
+strike and push-off, the hip's in the first and last frames) is larger than the noise's SD at
+the knee and ankle. Where that bias is under half the band's half-width (39–45 of the 61
+frames) the truth is covered in 84 / 87 / 84 % of frames. The cut-off's own spread (its
+default 20 %) carries the band toward the truth: 79 / 78 / 68 % of frames; the impact's few
+frames stay outside any band of cut-offs near 11 Hz.
 """
 
 import csv
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -30,17 +33,23 @@ from gaitjax.examples.isb import SEGMENTS, isb_running
 from gaitjax.pipeline import analyze_sagittal
 from gaitjax.report import write_outputs
 from gaitjax.uncertainty import (
+    CUTOFF_SD,
     SOURCES,
     Z90,
     NoiseModel,
+    cutoff_levels,
+    draw,
     linearized,
     moment_uncertainty,
     monte_carlo,
     noise_model,
+    propagate,
 )
 
+
 CUTOFF = 11.42  # Hz
-NOISE = NoiseModel(marker_sd=1e-3)
+NOISE = NoiseModel(marker_sd=1e-3, cutoff_sd=0.0)  # what `_perturbed` perturbs
+WITH_CUTOFF = replace(NOISE, cutoff_sd=CUTOFF_SD)
 JOINTS = ("hip_r", "knee_r", "ankle_r")
 SEEDS = 20
 SAMPLES = 40
@@ -85,7 +94,8 @@ def isb():
 
 @pytest.fixture(scope="module")
 def seeds(isb):
-    """Each perturbed trial's run and its Monte Carlo band (hip, knee, ankle columns)."""
+    """Each perturbed trial's run and its Monte Carlo band (hip, knee, ankle columns), and the
+    band's quantiles with the cut-off's spread too."""
     data, t, ft, _ = isb
     out = []
     for seed in range(SEEDS):
@@ -93,9 +103,10 @@ def seeds(isb):
         result = analyze_sagittal(points, t, forces, ft, segments=segments, cutoff=CUTOFF)
         before = programs.stats()["compiled"]
         u = monte_carlo(result, NOISE, samples=SAMPLES, seed=seed, contributions=False)
+        w = monte_carlo(result, WITH_CUTOFF, samples=SAMPLES, seed=seed, contributions=False)
         assert programs.stats()["compiled"] == before and u.stats["programs_compiled"] == 0
         k = [u.names.index(j) for j in JOINTS]
-        out.append((u.nominal[:, k], u.sd[:, k], u.q05[:, k], u.q95[:, k]))
+        out.append((u.nominal[:, k], u.sd[:, k], u.q05[:, k], u.q95[:, k], w.q05[:, k], w.q95[:, k]))
     return [np.array(a) for a in zip(*out, strict=True)]  # each (seeds, T, 3)
 
 
@@ -114,7 +125,7 @@ def test_samples_are_frames_of_the_runs_programs(isb):
 
 def test_band_covers_the_noise_free_answer(isb, seeds):
     data, t, ft, ref = isb
-    nominal, sd, q05, q95 = seeds
+    nominal, sd, q05, q95 = seeds[:4]
     covered = ((q05 <= ref) & (ref <= q95)).mean(axis=(0, 1))
     gaussian = (np.abs(nominal - ref) <= Z90 * sd).mean(axis=(0, 1))
     print("covered", covered, "gaussian", gaussian)
@@ -128,12 +139,16 @@ def test_band_covers_the_noise_free_answer(isb, seeds):
 
 
 def test_band_and_the_truth(isb, seeds):
-    """What the band does not cover: the filter's bias. Where the bias is within the band's
-    half-width the truth is covered as the noise-free answer is; over all frames it is not."""
+    """What the noise's band does not cover: the filter's bias. Where the bias is within the
+    band's half-width the truth is covered as the noise-free answer is; over all frames it is
+    not. The cut-off's spread, a source of its own, covers some of it."""
     data, t, ft, ref = isb
-    nominal, sd, q05, q95 = seeds
+    nominal, sd, q05, q95, c05, c95 = seeds
     truth = data.moments[::100]
     covered = ((q05 <= truth) & (truth <= q95)).mean(axis=(0, 1))
+    with_cutoff = ((c05 <= truth) & (truth <= c95)).mean(axis=(0, 1))
+    print("truth covered with the cut-off's spread", with_cutoff)
+    assert np.all(with_cutoff >= covered + 0.05), (with_cutoff, covered)  # measured + 0.06 to + 0.08
     bias = np.abs(ref - truth)
     small = bias < 0.5 * Z90 * sd.mean(axis=0)  # (T, 3): the bias under half the half-width
     near = np.array([((q05 <= truth) & (truth <= q95))[:, small[:, j], j].mean() for j in range(3)])
@@ -158,7 +173,31 @@ def test_centre_of_pressure_alone_is_exact(isb):
         ratio = u.column(j)[0][on] / fy[on]
         assert np.ptp(ratio) < 1e-6 * ratio.mean()
         assert abs(ratio.mean() / NOISE.cop_sd - 1) < 3 / np.sqrt(2 * n)
-    assert set(SOURCES) == {"markers", "hip_centre", "segments", "cop"}
+    assert set(SOURCES) == {"markers", "hip_centre", "segments", "cop", "cutoff"}
+
+
+def test_cutoff_samples_are_the_trial_filtered_at_their_cutoffs(isb):
+    """The cut-off source alone: each sample's points and ground reaction are those the pipeline
+    makes at the sample's cut-off, to rounding, and its moments those of the pipeline's run at
+    that cut-off but for the model's lengths, which stay the run's (≤ 0.1 N·m; the moments peak
+    at 150 N·m). The levels are equiprobable with the stated SD of log fc."""
+    data, t, ft, _ = isb
+    points, forces, segments = _perturbed(data, 3)
+    result = analyze_sagittal(points, t, forces, ft, segments=segments, cutoff=CUTOFF)
+    draws = draw(result, WITH_CUTOFF.only("cutoff"), 6, np.random.default_rng(1))
+    names, moments = propagate(result, draws)
+    assert len(set(draws.cutoff)) > 3
+    for k, fc in enumerate(draws.cutoff):
+        run = analyze_sagittal(points, t, forces, ft, segments=segments, cutoff=float(fc))
+        for p, x in run.points.items():
+            np.testing.assert_allclose(draws.points[p][k], x, rtol=0, atol=1e-12)
+        for a, b in zip(run.ground["r"], (g[k] for g in draws.ground["r"]), strict=True):
+            np.testing.assert_allclose(b, a, rtol=0, atol=1e-9)
+        exact = np.stack([run.joint_moments()[j] for j in ("hip", "knee", "ankle")], axis=-1)
+        assert np.max(np.abs(moments[k][:, [names.index(j) for j in JOINTS]] - exact)) < 0.1
+    levels = cutoff_levels(CUTOFF, CUTOFF_SD, 100.0)
+    np.testing.assert_allclose(np.std(np.log(levels)), CUTOFF_SD, rtol=1e-12)
+    np.testing.assert_allclose(np.median(levels), CUTOFF, rtol=0.05)
 
 
 @pytest.fixture(scope="module")
@@ -189,13 +228,14 @@ def test_linear_centre_of_pressure_is_exact(one_trial):
 def test_linear_against_monte_carlo(one_trial):
     """Near-linear sources: the linearized SD (RMS over frames) within 20 % of a 200-sample
     Monte Carlo's (measured within 5 %: markers 1.04–1.05 — the 16 random directions' estimate
-    — segments 0.97–1.00, the COP 1.00), per source and in all. Not linear: segment masses 30 %
+    — segments 0.97–1.00, the COP 1.00; the cut-off at its 20 %, 0.90–0.99: the moments bend
+    with log fc), per source and in all. Not linear: segment masses 30 %
     and centres of mass 5 cm off, where the moments' quadratic dependence on the centre of mass
     shows (linear ÷ Monte Carlo 0.89 / 0.86 / 0.78). Marker noise stays linear even at 20 mm
     (the same ratio as at 1 mm): in natural coordinates the mass matrix of a two-point body is
     constant, and the response is nearly as linear as the filter."""
     compiled = programs.stats()["compiled"]
-    for noise in (NOISE, NOISE.only("markers"), NOISE.only("segments"), NOISE.only("cop")):
+    for noise in (NOISE, NOISE.only("markers"), NOISE.only("segments"), NOISE.only("cop"), WITH_CUTOFF.only("cutoff")):
         lin, _ = _rms_sd(linearized(one_trial, noise))
         mc, _ = _rms_sd(monte_carlo(one_trial, noise, samples=200, seed=3, contributions=False))
         print(noise, lin / mc)
@@ -271,8 +311,9 @@ def test_noise_options_are_in_the_users_units(tmp_path, capsys):
     every estimator, defaults where not given; a negative, infinite or unknown setting, or a
     flag without ``--uncertainty``, is refused before any work."""
     hip = {"harrington": 0.01, "bell": 0.01, "score": 0.01}
-    assert noise_model(marker_sd_mm=1.5, hip_centre_sd_mm=10, mass_cv=0.1, com_sd_mm=20, cop_sd_mm=5) == NoiseModel(
-        marker_sd=0.0015, hip_centre_sd=hip, mass_cv=0.1, com_sd=0.02, cop_sd=0.005
+    given = dict(marker_sd_mm=1.5, hip_centre_sd_mm=10, mass_cv=0.1, com_sd_mm=20, cop_sd_mm=5, cutoff_sd=0.1)
+    assert noise_model(**given) == NoiseModel(
+        marker_sd=0.0015, hip_centre_sd=hip, mass_cv=0.1, com_sd=0.02, cop_sd=0.005, cutoff_sd=0.1
     )
     assert noise_model() == noise_model(cop_sd_mm=None) == NoiseModel()
     for bad in (dict(cop_sd_mm=-1.0), dict(com_sd_mm=float("inf")), dict(mass_cv=True)):
@@ -292,9 +333,21 @@ def test_walking_without_noise_is_the_run():
     """The 33-body walking trial with every source off: each Monte Carlo sample is the run."""
     from gaitjax.examples import walking_example
 
-    result = walking_example().analyze()
-    off = NoiseModel(marker_sd=0.0, hip_centre_sd={}, mass_cv=0.0, com_sd=0.0, cop_sd=0.0)
+    example = walking_example()
+    result = example.analyze()
+    off = NoiseModel(marker_sd=0.0, hip_centre_sd={}, mass_cv=0.0, com_sd=0.0, cop_sd=0.0, cutoff_sd=0.0)
     u = monte_carlo(result, off, samples=2, contributions=False)
     scale = np.abs(u.nominal).max(axis=0) + 1.0
     assert np.max(np.abs(u.samples - u.nominal) / scale) < 1e-8
     assert u.stats["programs_compiled"] == 0
+    # The cut-off alone: a sample's points, the map's vectors and the ground are the run's at its cut-off.
+    draws = draw(result, replace(off, cutoff_sd=CUTOFF_SD), 3, np.random.default_rng(0))
+    fc = float(draws.cutoff[np.argmax(np.abs(draws.cutoff - result.cutoff))])
+    run = example.analyze(cutoff=fc)
+    k = int(np.flatnonzero(draws.cutoff == fc)[0])
+    for p, x in (run.points | run.landmarks.vectors).items():
+        if p in draws.points:
+            np.testing.assert_allclose(draws.points[p][k], x, rtol=0, atol=1e-12)
+    for s in run.ground:
+        for a, b in zip(run.ground[s], (g[k] for g in draws.ground[s]), strict=True):
+            np.testing.assert_allclose(b, a, rtol=0, atol=1e-9)

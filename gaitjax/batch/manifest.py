@@ -10,7 +10,8 @@ units = "mm"                    # optional: for marker files whose header declar
 uncertainty = "linear"          # optional: "off" (default), "linear" or "montecarlo" (gaitjax.uncertainty)
 samples = 100                   # optional: the Monte Carlo's samples
 cop_sd_mm = 5.0                 # optional: a source of the uncertainty other than its default (also
-                                # marker_sd_mm, hip_centre_sd_mm, mass_cv, com_sd_mm: NOISE_OPTIONS)
+                                # marker_sd_mm, hip_centre_sd_mm, mass_cv, com_sd_mm, cutoff_sd:
+                                # NOISE_OPTIONS)
 
 [subjects.S01]
 mass = 72.6                     # kg (required)

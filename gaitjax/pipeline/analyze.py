@@ -5,7 +5,7 @@ the ground reaction arrive."""
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -19,13 +19,22 @@ from ..kinematics.measure import frame_ranges
 from ..signal import FilterError
 from .checks import lab_checks, measured_frames, on_plate_force_rms
 from .plausibility import plausibility_checks, plausibility_warnings, refuse_reversed_plates
-from .condition import condition_markers, filter_points, on_uniform_times, sampling_rate
+from .condition import condition_markers, filter_markers, filter_points, on_uniform_times, sampling_rate
 from .ground import filtered_plate, ground_loads, lab_ground, plate_wrench
 from .result import Result
 from .subject import MODELS, Subject, planar_inertia, subject_model
 from .variants import Stages, prepare_programs, solve_variants
 
-__all__ = ["DYNAMIC_STEP", "analyze_sagittal", "analyze_trial", "dynamic_cutoff", "dynamic_grid", "facing_axis"]
+__all__ = [
+    "DYNAMIC_STEP",
+    "LabRefilter",
+    "SagittalRefilter",
+    "analyze_sagittal",
+    "analyze_trial",
+    "dynamic_cutoff",
+    "dynamic_grid",
+    "facing_axis",
+]
 
 
 def analyze_trial(
@@ -101,7 +110,7 @@ def analyze_trial(
     prepare_programs(describe.topology(side), describe.sides(side))
     stage = Stages(progress)
     marker_map, notes, needed = map_for_trial(marker_map, trial, static, describe, side)
-    lab, frames, fc, analysis, warnings, conditioning = stage(
+    lab, frames, fc, analysis, warnings, conditioning, unfiltered = stage(
         "filter", condition_markers, trial, needed, max_gap=max_gap, cutoff=cutoff, search_range=search_range
     )
     lm = stage("anatomical_points", lab_points, marker_map, lab, plates, describe, side, static, hip_centre, hip_trial)
@@ -123,7 +132,21 @@ def analyze_trial(
     static_lengths = describe.static_lengths(lm.landmarks.static_points)
     checks = lab_checks(result, reactions, mass, static_lengths)
     checks["plausibility"] = plausibility_checks(result, reactions, lm.plates, conditioning, mass, static_lengths)
-    return replace(result, checks=checks, warnings=result.warnings + plausibility_warnings(checks["plausibility"]))
+    refilter = LabRefilter(
+        unfiltered,
+        tuple(needed),
+        (marker_map, describe, side, static, hip_centre, hip_trial),
+        lm.plates,
+        tuple(feet),
+        subject.sides,
+        None if same_cutoff else cutoffs[1],
+    )
+    return replace(
+        result,
+        checks=checks,
+        warnings=result.warnings + plausibility_warnings(checks["plausibility"]),
+        refilter=refilter,
+    )
 
 
 DYNAMIC_STEP = 1.0
@@ -257,12 +280,20 @@ def lab_points(marker_map: MarkerMap, lab: MarkerTrial, plates, describe, side: 
     turned with the plates from the file's axes into the model's (y up, x the facing axis); hips
     by `hip_method` (fitted to the `functional` trial for ``score``) or the map's, and how far the
     estimators' centres lie apart (`hip_centres`). **Returns:** `LabPoints`."""
-    names = describe.points(side, marker_map)
+    landmarks, forward, in_file = model_axes_landmarks(marker_map, lab, describe, side, static, hip_method, functional)
+    hips = hip_centres(marker_map, lab, in_file, static=static, functional=functional, method=hip_method)
+    warnings = tuple(hips.pop("warnings"))
+    return LabPoints(landmarks, forward, [p.to_lab("y", forward) for p in plates], hips, warnings)
+
+
+def model_axes_landmarks(marker_map: MarkerMap, lab: MarkerTrial, describe, side: str, static, hip_method, functional):
+    """The anatomical points and vectors of `lab` by the marker map, in the model's axes (y up, x
+    the facing axis). **Returns:** ``(landmarks, facing axis in the file, landmarks in the file's axes)``."""
     landmarks = anatomical_points(
         marker_map,
         lab,
         static=static,
-        names=names,
+        names=describe.points(side, marker_map),
         vectors=describe.vectors,
         hip_method=hip_method,
         functional=functional,
@@ -270,14 +301,64 @@ def lab_points(marker_map: MarkerMap, lab: MarkerTrial, plates, describe, side: 
     check_vertical(landmarks.points, lab.up, lab.source)
     forward = facing_axis(landmarks.points, lab.up)
     R = lab_rotation(lab.up, forward, "y")
-    hips = hip_centres(marker_map, lab, landmarks, static=static, functional=functional, method=hip_method)
-    landmarks = replace(
+    turned = replace(
         landmarks,
         points={n: p @ R.T for n, p in landmarks.points.items()},
         vectors={n: v @ R.T for n, v in landmarks.vectors.items()},
     )
-    warnings = tuple(hips.pop("warnings"))
-    return LabPoints(landmarks, forward, [p.to_lab("y", forward) for p in plates], hips, warnings)
+    return turned, forward, landmarks
+
+
+@dataclass(frozen=True, eq=False)
+class LabRefilter:
+    """A lab trial low-passed again at another markers' cut-off by the run's own steps 1–3
+    (`at`): the uncertainty's cut-off source (docs/method.md §17). **Fields:** the conditioned
+    trial before its low-pass and the markers it filters; the arguments of its anatomical
+    points (map, model description, side, static trial, hip method, functional trial); the plates
+    in the model's axes; the feet's points; the model's sides; the ground reaction's own cut-off
+    (Hz), ``None`` where it follows the markers' (`same_cutoff`)."""
+
+    unfiltered: MarkerTrial
+    needed: tuple[str, ...]
+    points_of: tuple
+    plates: list
+    feet: tuple[str, ...]
+    sides: tuple[str, ...]
+    force_cutoff: float | None
+
+    def at(self, fc: float) -> tuple[dict, dict]:
+        """``(points and the map's vectors, name → (T, 3); ground, side → (force, moment about
+        the origin) (T, 3))`` of the trial low-passed at `fc` (Hz), as the run makes them."""
+        lab = filter_markers(self.unfiltered, self.needed, fc)
+        landmarks, _, _ = model_axes_landmarks(self.points_of[0], lab, *self.points_of[1:])
+        cutoff = fc if self.force_cutoff is None else self.force_cutoff
+        ground, _ = lab_ground(self.plates, lab.t, landmarks.points, self.feet, cutoff=cutoff, source=lab.source)
+        return landmarks.points | landmarks.vectors, {s: ground[s] for s in self.sides}
+
+
+@dataclass(frozen=True, eq=False)
+class SagittalRefilter:
+    """A sagittal leg's points and plate low-passed again at another cut-off as `analyze_sagittal`
+    filters them (`at`). **Fields:** the raw points `(T, P, 3)`, their names, the marker rate
+    (Hz), the plate's force and moment about the origin at `force_t`, the marker times `t`, the
+    side, the ground reaction's own cut-off (Hz; ``None``: the markers')."""
+
+    raw: np.ndarray
+    names: tuple[str, ...]
+    fs: float
+    force: np.ndarray
+    moment: np.ndarray
+    force_t: np.ndarray
+    t: np.ndarray
+    side: str
+    force_cutoff: float | None
+
+    def at(self, fc: float) -> tuple[dict, dict]:
+        """``(points, name → (T, 3); ground, side → (force, moment about the origin))`` at `fc` (Hz)."""
+        points, _, _, _ = filter_points(self.raw, self.names, self.fs, cutoff=fc, search_range=None)
+        cutoff = fc if self.force_cutoff is None else self.force_cutoff
+        force, moment, _ = filtered_plate(self.force, self.moment, self.force_t, self.t, cutoff=cutoff)
+        return points, {self.side: (force, moment)}
 
 
 def hip_centres(marker_map: MarkerMap, lab: MarkerTrial, landmarks, *, static, functional, method) -> dict:
@@ -402,6 +483,7 @@ def analyze_sagittal(
     filtered, fc, analysis, warnings = stage(
         "filter", filter_points, raw, names, fs, cutoff=cutoff, search_range=search_range
     )
+    plate = (force, moment, force_t)
     force, moment, fc_plate = stage(
         "ground_reactions", filtered_plate, force, moment, force_t, t, cutoff=fc if same_cutoff else None
     )
@@ -409,4 +491,6 @@ def analyze_sagittal(
     subject = Subject(topology, filtered, planar_inertia(topology, segments), side, {side: describe.joints(side)}, {})
     solved = solve_variants(subject, t, ground_loads(topology, ground), stage)
     about = {"model": "sagittal", "side": side}
-    return Result.of(t, (fc, fc_plate), analysis, filtered, ground, subject, solved, about, stage, warnings)
+    result = Result.of(t, (fc, fc_plate), analysis, filtered, ground, subject, solved, about, stage, warnings)
+    refilter = SagittalRefilter(raw, tuple(names), fs, *plate, t, side, None if same_cutoff else fc_plate)
+    return replace(result, refilter=refilter)

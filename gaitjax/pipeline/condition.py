@@ -26,6 +26,7 @@ from .plausibility import marker_defects, spectrum_frequency
 __all__ = [
     "CUTOFF_METHODS",
     "condition_markers",
+    "filter_markers",
     "filter_points",
     "marker_cutoff",
     "on_uniform_times",
@@ -147,9 +148,10 @@ def condition_markers(trial: MarkerTrial, needed, *, max_gap: float, cutoff, sea
     """A lab trial's `needed` markers with the frames that cannot be data made gaps
     (`marker_defects`: at the origin, or jumping), trimmed (`trim_to_seen`, gaps up to `max_gap`
     s filled) and low-passed in all three file axes at one cut-off (`marker_cutoff`).
-    **Returns:** ``(trial, (first frame, frames dropped), cut-off, analysis, warnings, conditioning)``,
-    `conditioning` the defects found and the frequency below which 99 % of the markers' power lies
-    (`spectrum_frequency`), for `plausibility_checks`."""
+    **Returns:** ``(trial, (first frame, frames dropped), cut-off, analysis, warnings, conditioning,
+    unfiltered)``, `conditioning` the defects found and the frequency below which 99 % of the
+    markers' power lies (`spectrum_frequency`), for `plausibility_checks`; `unfiltered` the trial
+    before the low-pass (`filter_markers` filters it)."""
     cols = [trial.index(n) for n in needed]
     positions = trial.positions.copy()
     gap = max(1, int(round(max_gap * trial.rate)))
@@ -159,9 +161,16 @@ def condition_markers(trial: MarkerTrial, needed, *, max_gap: float, cutoff, sea
     coordinates = [f"{n} {axis}" for n in needed for axis in "xyz"]  # the file's axes
     conditioning |= {"spectrum_99_hz": spectrum_frequency(lab.positions[:, cols], lab.rate), "rate_hz": lab.rate}
     fc, analysis, warnings = marker_cutoff(lab.positions[:, cols], lab.rate, cutoff, search_range, coordinates)
-    positions = lab.positions.copy()
-    positions[:, cols] = butterworth_lowpass(positions[:, cols], lab.rate, fc)
-    return replace(lab, positions=positions), (first, dropped), fc, analysis, warnings, conditioning
+    filtered = filter_markers(lab, needed, fc)
+    return filtered, (first, dropped), fc, analysis, warnings, conditioning, lab
+
+
+def filter_markers(trial: MarkerTrial, needed, fc: float) -> MarkerTrial:
+    """`trial` with its `needed` markers low-passed at `fc` (Hz), in all three file axes."""
+    cols = [trial.index(n) for n in needed]
+    positions = trial.positions.copy()
+    positions[:, cols] = butterworth_lowpass(positions[:, cols], trial.rate, fc)
+    return replace(trial, positions=positions)
 
 
 def filter_points(raw: np.ndarray, names, fs: float, *, cutoff, search_range):

@@ -55,6 +55,9 @@ class Result:
       ``gaitjax analyze``.
     - `uncertainty`: the moments' `gaitjax.uncertainty.Uncertainty` once
       `gaitjax.uncertainty.moment_uncertainty` has estimated it, else ``None``.
+    - `refilter`: the trial before its low-pass, to filter it again at another cut-off by the
+      run's own stages (`gaitjax.pipeline.analyze.LabRefilter`, `SagittalRefilter`: ``at(fc)``
+      → points, ground); ``None`` for a result made otherwise.
     """
 
     t: np.ndarray
@@ -77,6 +80,7 @@ class Result:
     warnings: tuple[str, ...] = ()
     dynamic_curve: dict | None = None
     uncertainty: object = None
+    refilter: object = None
 
     @classmethod
     def of(cls, t, cutoffs, residual, points, ground, subject, solved, about, stage, warnings, landmarks=None):

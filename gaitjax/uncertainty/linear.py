@@ -18,7 +18,9 @@ centre of pressure's offset, two directions per foot (exact, ``δM = δp × F``)
 (total held) and centres of mass (exact, the Jacobian); marker noise, white and filtered, has
 ``T × P × 3`` directions, and its variance ``Σ_k (J e_k)² σ²`` is estimated as the mean of
 ``(J ε)²`` over `MARKER_DIRECTIONS` filtered white-noise tangents ``ε`` (unbiased; relative
-error ``√(2/K)`` per frame).
+error ``√(2/K)`` per frame); the cut-off, whose filter is not differentiated (it runs before
+the programs, in NumPy), by the central difference of the run's programs over the trial
+low-passed again at ``fc · exp(±CUTOFF_STEP)`` (`refiltered`; error of order `CUTOFF_STEP`²).
 """
 
 from __future__ import annotations
@@ -38,15 +40,18 @@ from ..pipeline.ground import ground_loads
 from ..signal import butterworth_lowpass
 from ..signal.spline import interpolate
 from ..signal.whiteness import varying
-from .montecarlo import hip_methods, nominal_columns
+from .montecarlo import hip_methods, nominal_columns, propagate, refiltered
 from .noise import NoiseModel
 from .result import Z90, Uncertainty, moment_columns
 from .tangents import TANGENTS
 
-__all__ = ["MARKER_DIRECTIONS", "TANGENTS", "linearized"]
+__all__ = ["CUTOFF_STEP", "MARKER_DIRECTIONS", "TANGENTS", "linearized"]
 
 #: Filtered white-noise tangents that estimate the marker noise's variance.
 MARKER_DIRECTIONS = 16
+
+#: Step in ``log fc`` of the cut-off's central difference.
+CUTOFF_STEP = 0.05
 
 
 def _columns(result, lam, rf, rm, bf, bm) -> np.ndarray:
@@ -147,6 +152,10 @@ def linearized(
     jm, jc = jac[:, 3 * L : 3 * L + B], jac[:, 3 * L + B :]
     variance["segments"] = noise.mass_cv**2 * np.sum(np.einsum("tbz,bk->tkz", jm, A) ** 2, axis=1)
     variance["segments"] += noise.com_sd**2 * np.sum(jc**2, axis=1)
+    variance["cutoff"] = np.zeros_like(variance["cop"])
+    if noise.cutoff_sd > 0:
+        ends = propagate(result, refiltered(result, result.cutoff * np.exp([CUTOFF_STEP, -CUTOFF_STEP])))[1]
+        variance["cutoff"] = (noise.cutoff_sd * (ends[0] - ends[1]) / (2 * CUTOFF_STEP)) ** 2
     sd = np.sqrt(sum(variance.values()))
     share = {s: np.sqrt(np.mean(v, axis=0)) for s, v in variance.items()}
     primal = _columns(result, *out[:5])

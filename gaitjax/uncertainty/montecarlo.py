@@ -1,9 +1,11 @@
 """Monte Carlo: perturbed copies of a trial through the run's own compiled programs, as more frames.
 
-Each sample is the trial with every source of the `NoiseModel` drawn once: white marker noise
-through the run's Butterworth filter (at its cut-off, vectorised over the samples), a constant
-offset of each hip centre and of each foot's centre of pressure, segment masses (total held)
-and centres of mass. The samples' points are stacked along the frame axis and go through the
+Each sample is the trial with every source of the `NoiseModel` drawn once: a cut-off, at which
+the trial is low-passed again by the run's own stages (`Result.refilter`; the cut-offs are
+`CUTOFF_LEVELS` equiprobable levels of the log-normal, so the trial is filtered that many times
+for any number of samples), white marker noise through the Butterworth filter at the sample's
+cut-off, a constant offset of each hip centre and of each foot's centre of pressure, segment
+masses (total held) and centres of mass. The samples' points are stacked along the frame axis and go through the
 same per-frame programs as the run (`consistent_kinematics`, the mass-orthogonal projection,
 `inverse_dynamics`), so no sample compiles anything; only the cubic splines of the derivatives
 are fitted per sample (as columns of one fit). docs/method.md §17.
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import replace
+from statistics import NormalDist
 
 import numpy as np
 
@@ -26,23 +29,73 @@ from ..signal.whiteness import varying
 from .noise import SOURCES, NoiseModel
 from .result import Uncertainty, moment_columns
 
-__all__ = ["Draws", "draw", "monte_carlo", "propagate"]
+__all__ = ["CUTOFF_LEVELS", "Draws", "cutoff_levels", "draw", "monte_carlo", "propagate", "refiltered"]
 
 SAMPLES = 100
 """Monte Carlo samples by default."""
+
+CUTOFF_LEVELS = 8
+"""Distinct cut-offs of a Monte Carlo (`cutoff_levels`)."""
 
 
 class Draws:
     """N perturbed copies of a run's inputs: `points` name → `(N, T, 3)` (m), `ground` side →
     (force, moment about the origin) `(N, T, 3)`, `inertia` a `BodyInertia` per sample (or
-    ``None``: the run's, for all)."""
+    ``None``: the run's, for all), `cutoff` `(N,)` each sample's markers' cut-off (Hz)."""
 
-    def __init__(self, points, ground, inertia):
-        self.points, self.ground, self.inertia = points, ground, inertia
+    def __init__(self, points, ground, inertia, cutoff):
+        self.points, self.ground, self.inertia, self.cutoff = points, ground, inertia, cutoff
 
     @property
     def n(self) -> int:
         return next(iter(self.points.values())).shape[0]
+
+
+def cutoff_levels(fc: float, sd: float, fs: float, levels: int = CUTOFF_LEVELS) -> np.ndarray:
+    """`levels` equiprobable cut-offs (Hz) of ``fc · exp(sd · z)``, ``z`` standard normal: each
+    the conditional mean of its share of ``z``, scaled so that the levels' SD of ``log`` is
+    `sd`; capped at 0.45 `fs` (below Nyquist)."""
+    normal = NormalDist()
+    edges = np.array([-np.inf] + [normal.inv_cdf(k / levels) for k in range(1, levels)] + [np.inf])
+    density = np.array([0.0 if np.isinf(e) else normal.pdf(e) for e in edges])
+    means = levels * (density[:-1] - density[1:])
+    z = means / np.sqrt(np.mean(means**2))
+    return np.minimum(fc * np.exp(sd * z), 0.45 * fs)
+
+
+def refiltered(result, cutoffs) -> Draws:
+    """`result`'s points (with the marker map's vectors) and ground reaction for each of the
+    `cutoffs` `(N,)` (Hz): the run's own plus the change the run's stages make when they
+    low-pass the trial at that cut-off instead of the run's (`Result.refilter`), so a sample
+    at the run's cut-off is the run. **Returns:** `Draws` with the run's segments."""
+    topo = result.model.topology
+    cutoffs = np.asarray(cutoffs, dtype=np.float64)
+    vectors = result.landmarks.vectors if result.landmarks is not None else {}
+    own = {p: result.points[p] for p in topo.point_names if p in result.points}
+    own |= {v: vectors[v] for v in topo.vector_names if v in vectors}
+
+    def copies(x):
+        return np.repeat(np.asarray(x)[None], len(cutoffs), axis=0)
+
+    points = {p: copies(x) for p, x in own.items()}
+    ground = {s: tuple(copies(a) for a in fm) for s, fm in result.ground.items()}
+    shifted = np.flatnonzero(cutoffs != result.cutoff)
+    if shifted.size:
+        if result.refilter is None:
+            raise ValueError(
+                "this result keeps no unfiltered trial to low-pass again (Result.refilter): analyse it with "
+                "gaitjax.pipeline, or set the cut-off's SD to 0 (NoiseModel(cutoff_sd=0), --cutoff-sd 0)"
+            )
+        base_points, base_ground = result.refilter.at(result.cutoff)
+        for c in np.unique(cutoffs[shifted]):
+            k = cutoffs == c
+            at_points, at_ground = result.refilter.at(float(c))
+            for p in points:
+                points[p][k] += at_points[p] - base_points[p]
+            for s, fm in ground.items():
+                for a, at, base in zip(fm, at_ground[s], base_ground[s], strict=True):
+                    a[k] += at - base
+    return Draws(points, ground, None, cutoffs)
 
 
 def hip_methods(result) -> dict[str, str]:
@@ -52,9 +105,13 @@ def hip_methods(result) -> dict[str, str]:
 
 def draw(result, noise: NoiseModel, n: int, rng: np.random.Generator) -> Draws:
     """`n` perturbed copies of `result`'s filtered points (with the marker map's unit vectors the
-    model was given, unperturbed), ground reaction and segments."""
+    model was given, perturbed by the cut-off only), ground reaction and segments."""
     t = np.asarray(result.t)
     fs = 1.0 / float(np.median(np.diff(t)))
+    cutoffs = np.full(n, float(result.cutoff))
+    if noise.cutoff_sd > 0:
+        cutoffs = cutoff_levels(result.cutoff, noise.cutoff_sd, fs)[rng.integers(CUTOFF_LEVELS, size=n)]
+    draws = refiltered(result, cutoffs)
     names = [p for p in result.model.topology.point_names if p in result.points]
     X = np.stack([np.asarray(result.points[p]) for p in names], axis=1)  # (T, P, 3)
     moving = varying(X.reshape(len(t), -1)).reshape(X.shape[1:])  # planar data: z stays 0
@@ -62,22 +119,20 @@ def draw(result, noise: NoiseModel, n: int, rng: np.random.Generator) -> Draws:
     offsets = np.zeros((n, *X.shape))
     if sd > 0:
         white = sd * rng.standard_normal(offsets.shape) * moving
-        offsets = butterworth_lowpass(white, fs, result.cutoff, axis=1)
+        for c in np.unique(cutoffs):  # through the filter at each sample's cut-off
+            offsets[cutoffs == c] = butterworth_lowpass(white[cutoffs == c], fs, float(c), axis=1)
     methods = hip_methods(result)
     for k, p in enumerate(names):
         s = noise.hip_centre_sd.get(methods.get(p), 0.0)
         if s > 0:
             offsets[:, :, k] += s * rng.standard_normal((n, 1, 3)) * moving[k]
-    points = {p: X[None, :, k] + offsets[:, :, k] for k, p in enumerate(names)}
-    vectors = result.landmarks.vectors if result.landmarks is not None else {}
-    for v in result.model.topology.vector_names:  # the marker map's vectors, as the run used them
-        if v in vectors:
-            points[v] = np.broadcast_to(np.asarray(vectors[v]), (n, *np.shape(vectors[v])))
+    points = dict(draws.points)
+    for k, p in enumerate(names):
+        points[p] = points[p] + offsets[:, :, k]
     ground = {}
-    for s, (f, m) in result.ground.items():
-        f, m = np.asarray(f), np.asarray(m)
+    for s, (f, m) in draws.ground.items():
         d = noise.cop_sd * rng.standard_normal((n, 1, 3)) * np.array([1.0, 0.0, 1.0])  # on the floor (y up)
-        ground[s] = (np.broadcast_to(f, (n, *f.shape)), m + np.cross(d, f))
+        ground[s] = (f, m + np.cross(d, f))
     inertia = None
     if noise.mass_cv > 0 or noise.com_sd > 0:
         base = result.inertia.numpy()
@@ -88,7 +143,7 @@ def draw(result, noise: NoiseModel, n: int, rng: np.random.Generator) -> Draws:
             com = base.com + noise.com_sd * rng.standard_normal(base.com.shape)
             ratio = np.divide(mass, base.mass, out=np.ones_like(mass), where=base.mass > 0)
             inertia.append(BodyInertia(mass, com, base.inertia * ratio[:, None, None]))
-    return Draws(points, ground, inertia)
+    return Draws(points, ground, inertia, cutoffs)
 
 
 def propagate(result, draws: Draws) -> tuple[tuple[str, ...], np.ndarray]:

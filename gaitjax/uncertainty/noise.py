@@ -9,10 +9,16 @@ import numpy as np
 
 from ..signal import ResidualAnalysis
 
-__all__ = ["HIP_CENTRE_SD", "MARKER_SD", "NOISE_OPTIONS", "NoiseModel", "SOURCES", "noise_model"]
+__all__ = ["CUTOFF_SD", "HIP_CENTRE_SD", "MARKER_SD", "NOISE_OPTIONS", "NoiseModel", "SOURCES", "noise_model"]
 
 #: The sources, in the order contributions are reported.
-SOURCES = ("markers", "hip_centre", "segments", "cop")
+SOURCES = ("markers", "hip_centre", "segments", "cop", "cutoff")
+
+#: The cut-off's relative SD (of its logarithm) by default: cut-offs within about ±20 % of the
+#: one chosen are as defensible (the whiteness and residual-analysis choices on the walking
+#: example are 11 % apart; the running trial's coordinates, each on its own, choose with a
+#: spread of 0.22–0.28).
+CUTOFF_SD = 0.2
 
 #: Marker noise (m, SD of each coordinate) where the run has no residual analysis to estimate it.
 MARKER_SD = 1e-3
@@ -37,6 +43,9 @@ class NoiseModel:
     - `com_sd`: SD (m) of each component of each segment's centre of mass.
     - `cop_sd`: SD (m) of the centre of pressure's offset along each floor axis, the same in
       every frame of a trial (a plate's calibration).
+    - `cutoff_sd`: relative SD of the markers' cut-off (of its logarithm), the same for the
+      whole trial: each sample low-passes the trial again at its own cut-off, and the ground
+      reaction with it where the run filtered both at one (`Result.refilter`).
     """
 
     marker_sd: float | None = None
@@ -44,6 +53,7 @@ class NoiseModel:
     mass_cv: float = 0.05
     com_sd: float = 0.01
     cop_sd: float = 0.003
+    cutoff_sd: float = CUTOFF_SD
 
     def only(self, source: str) -> NoiseModel:
         """This model with every source but `source` (of `SOURCES`) switched off."""
@@ -54,6 +64,7 @@ class NoiseModel:
             "hip_centre": dict(hip_centre_sd={}),
             "segments": dict(mass_cv=0.0, com_sd=0.0),
             "cop": dict(cop_sd=0.0),
+            "cutoff": dict(cutoff_sd=0.0),
         }
         kept = {k: v for s, o in off.items() if s != source for k, v in o.items()}
         return replace(self, **kept)
@@ -77,6 +88,7 @@ class NoiseModel:
             "mass_cv": self.mass_cv,
             "com_sd_m": self.com_sd,
             "cop_sd_m": self.cop_sd,
+            "cutoff_sd": self.cutoff_sd,
         }
 
 
@@ -90,6 +102,7 @@ NOISE_OPTIONS = {
     "mass_cv": f"segment masses' relative SD (the total held; default {NoiseModel.mass_cv:g})",
     "com_sd_mm": f"segments' centres of mass, mm (SD per axis; default {1000 * NoiseModel.com_sd:g})",
     "cop_sd_mm": f"centre-of-pressure offset, mm (SD per floor axis; default {1000 * NoiseModel.cop_sd:g})",
+    "cutoff_sd": f"the markers' cut-off, relative SD (of its log; default {CUTOFF_SD:g})",
 }
 
 
@@ -116,4 +129,6 @@ def noise_model(**given: float | None) -> NoiseModel:
         fields["com_sd"] = values["com_sd_mm"] / 1000
     if "cop_sd_mm" in values:
         fields["cop_sd"] = values["cop_sd_mm"] / 1000
+    if "cutoff_sd" in values:
+        fields["cutoff_sd"] = values["cutoff_sd"]
     return NoiseModel(**fields)
