@@ -7,11 +7,13 @@ The truth: the 33-body model of a 1.70 m, 70 kg subject (de Leva's table) moving
 the measured load the exact net external wrench, applied to the right foot (so the true base
 residual is zero and the right leg carries the body). The data: every point and unit vector of
 the exact motion, with Gaussian noise, the right hip centre moved 1 cm forward in the pelvis,
-low-passed at 6 Hz as the pipeline does; the model calibrated on them (`gaitjax.calibrate`).
+low-passed at 6 Hz as the pipeline does, with each of the filter's ends (odd reflection, the
+default; and the curvature continued: `gaitjax.pipeline.condition.ENDS`); the model calibrated on
+them (`gaitjax.calibrate`).
 The table: each segment's mass 20 % off (up or down at random, the total held at 70 kg) and
 every centre of mass 2 cm off on each axis.
 
-For each case (noise level) it reports the joint moments' RMS error against the exact ones
+For each end and case (noise level) it reports the joint moments' RMS error against the exact ones
 (every angle driver; and per region: legs, trunk and head, arms) before and after
 `fit_least_squares` of ``("mass", "com", "driver_spline")`` with the weights and bounds of
 `gaitjax.fitting.fit_subject`'s pass (in the last case with the residual terms at weight 1
@@ -43,6 +45,7 @@ from gaitjax import fitting  # noqa: E402
 from gaitjax.dynamics import BodyInertia, Load, inverse_dynamics, make_loads  # noqa: E402
 from gaitjax.kinematics.constraints import base_frame  # noqa: E402
 from gaitjax.models.whole_body import SEGMENTS, whole_body  # noqa: E402
+from gaitjax.pipeline.condition import ENDS  # noqa: E402
 from gaitjax.signal.filter import butterworth_lowpass  # noqa: E402
 from gaitjax.testing import ExactTree  # noqa: E402
 from gaitjax.testing.models import smooth_motion  # noqa: E402
@@ -92,8 +95,8 @@ def truth(amplitude: float = 0.4, seed: int = 21):
     return wb, tree, exact, loads, np.asarray(result.moment)
 
 
-def measured(wb, exact, noise: float, hip: float, seed: int = 22) -> dict[str, np.ndarray]:
-    """Noisy, offset, filtered trajectories of every point and unit vector."""
+def measured(wb, exact, noise: float, hip: float, ends: str, seed: int = 22) -> dict[str, np.ndarray]:
+    """Noisy, offset, filtered trajectories of every point and unit vector (the filter's `ends`)."""
     topo = wb.topology
     X = np.asarray(exact.q).reshape(FRAMES, -1, 3)
     X = X + noise * np.random.default_rng(seed).standard_normal(X.shape)
@@ -104,7 +107,7 @@ def measured(wb, exact, noise: float, hip: float, seed: int = 22) -> dict[str, n
     R0 = np.asarray(base_frame(wb.X0[pelvis.points[1]] - wb.X0[pelvis.points[0]], wb.X0[pelvis.vector]))
     forward = R0.T @ np.array([hip, 0.0, 0.0])  # forward at the standing pose, in the pelvis frame
     X[:, topo.point_names.index("hip_r")] += np.einsum("tij,j->ti", np.asarray(frames), forward)
-    return {n: butterworth_lowpass(X[:, i], RATE, CUTOFF) for i, n in enumerate(topo.slot_names)}
+    return {n: butterworth_lowpass(X[:, i], RATE, CUTOFF, pad=ends) for i, n in enumerate(topo.slot_names)}
 
 
 def table(wb, seed: int = 23) -> BodyInertia:
@@ -121,9 +124,9 @@ def table(wb, seed: int = 23) -> BodyInertia:
     return BodyInertia(jnp.asarray(mass), jnp.asarray(com), wb.inertia.inertia * ratio[:, None, None])
 
 
-def run_case(wb, exact, loads, true_moment, noise: float, hip: float, weights: dict) -> dict:
+def run_case(wb, exact, loads, true_moment, noise: float, hip: float, weights: dict, ends: str) -> dict:
     topo = wb.topology
-    data = measured(wb, exact, noise, hip)
+    data = measured(wb, exact, noise, hip, ends)
     model = gaitjax.calibrate(topo, data, exact.t)
     trial = fitting.make_trial(topo, data, exact.t, loads)
     wrong = table(wb)
@@ -198,17 +201,22 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "fitting_synthetic.json")
     args = parser.parse_args()
     wb, _, exact, loads, true_moment = truth()
-    cases = {name: run_case(wb, exact, loads, true_moment, *levels) for name, levels in CASES.items()}
+    cases = {
+        ends: {name: run_case(wb, exact, loads, true_moment, *levels, ends) for name, levels in CASES.items()}
+        for ends in ENDS
+    }
     result = {"date": date.today().isoformat(), "machine": machine(), "cases": cases}
     args.out.write_text(json.dumps(result, indent=1) + "\n")
-    for name, case in cases.items():
-        e, f = case["moment_rms_error_nm"], case["base_force_rms_n"]
-        print(
-            f"{name}: moment RMS error {e['before']['all joints']:.1f} → {e['after']['all joints']:.1f} N·m "
-            f"(true segments, unfitted kinematics: {e['true_segments_unfitted_kinematics']['all joints']:.1f}); "
-            f"base force RMS {f['before']:.0f} → {f['after']:.1f} N; "
-            f"masses toward the truth {case['segment_masses_toward_truth']} of {case['segments']}"
-        )
+    for ends, by_case in cases.items():
+        for name, case in by_case.items():
+            e, f = case["moment_rms_error_nm"], case["base_force_rms_n"]
+            print(
+                f"{name}, {ends} ends: moment RMS error {e['before']['all joints']:.1f} → "
+                f"{e['after']['all joints']:.1f} N·m (true segments, unfitted kinematics: "
+                f"{e['true_segments_unfitted_kinematics']['all joints']:.1f}); base force RMS {f['before']:.0f} → "
+                f"{f['after']:.1f} N; masses toward the truth {case['segment_masses_toward_truth']} of "
+                f"{case['segments']}"
+            )
 
 
 if __name__ == "__main__":

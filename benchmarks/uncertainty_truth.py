@@ -17,7 +17,10 @@ whose Monte Carlo band (N samples through the run's programs) is then measured:
 - against the **truth**, with the band of those sources, and with the cut-off's spread too
   (`NoiseModel.cutoff_sd`, its default);
 - the filter's bias (noise-free answer against the truth), RMS over every frame and over the
-  interior frames (15 from each end).
+  interior frames (15 from each end);
+
+for each of the filter's ends (odd reflection, the default; the curvature continued:
+`gaitjax.pipeline.condition.ENDS`).
 
 Reported per angle driver of the legs, and over the legs', the trunk and head's and the arms'
 drivers. BLAS single-threaded.
@@ -40,6 +43,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from gaitjax.dynamics import BodyInertia  # noqa: E402
+from gaitjax.pipeline.condition import ENDS  # noqa: E402
 from gaitjax.pipeline.ground import ground_loads  # noqa: E402
 from gaitjax.pipeline.result import Result  # noqa: E402
 from gaitjax.pipeline.subject import Subject, subject_model  # noqa: E402
@@ -59,22 +63,23 @@ class PointsRefilter:
     """The trial's noisy points low-passed again at another cut-off (the unit vectors exact, the
     ground reaction exact and unfiltered): `Result.refilter` for the cut-off source."""
 
-    def __init__(self, topology, noisy, exact, ground):
-        self.topology, self.noisy, self.exact, self.ground = topology, noisy, exact, ground
+    def __init__(self, topology, noisy, exact, ground, ends):
+        self.topology, self.noisy, self.exact, self.ground, self.ends = topology, noisy, exact, ground, ends
 
     def at(self, fc: float):
-        return filtered(self.topology, self.noisy, self.exact, fc), self.ground
+        return filtered(self.topology, self.noisy, self.exact, fc, self.ends), self.ground
 
 
-def filtered(topology, noisy, exact, fc: float) -> dict[str, np.ndarray]:
-    """Every slot: the points of `noisy` low-passed at `fc`, the unit vectors of `exact`."""
+def filtered(topology, noisy, exact, fc: float, ends: str) -> dict[str, np.ndarray]:
+    """Every slot: the points of `noisy` low-passed at `fc` with the filter's `ends`, the unit
+    vectors of `exact`."""
     return {
-        n: butterworth_lowpass(noisy[:, i], RATE, fc) if n in topology.point_names else exact[:, i]
+        n: butterworth_lowpass(noisy[:, i], RATE, fc, pad=ends) if n in topology.point_names else exact[:, i]
         for i, n in enumerate(topology.slot_names)
     }
 
 
-def analysed(wb, t, data, inertia, ground, fc: float, refilter=None) -> Result:
+def analysed(wb, t, data, inertia, ground, fc: float, ends: str, refilter=None) -> Result:
     """The pipeline's steps 4–5 on the filtered `data` with the segment table `inertia`."""
     topo = wb.topology
     describe = subject_model("whole-body")
@@ -85,7 +90,7 @@ def analysed(wb, t, data, inertia, ground, fc: float, refilter=None) -> Result:
     points = {n: data[n] for n in topo.point_names}
     result = Result.of(t, (fc, fc), None, points, ground, subject, solved, {}, stage, ())
     vectors = type("Vectors", (), {"vectors": {v: data[v] for v in topo.vector_names}})()
-    return replace(result, landmarks=vectors, refilter=refilter)
+    return replace(result, landmarks=vectors, refilter=refilter, ends=ends)
 
 
 def believed_table(wb, rng) -> BodyInertia:
@@ -99,22 +104,16 @@ def believed_table(wb, rng) -> BodyInertia:
     return BodyInertia(jnp.asarray(mass), jnp.asarray(com), wb.inertia.inertia * ratio[:, None, None])
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.uncertainty_truth", description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=20)
-    parser.add_argument("--samples", type=int, default=40)
-    parser.add_argument("--cutoff", type=float, default=6.0, help="the markers' cut-off, Hz")
-    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "uncertainty_truth.json")
-    args = parser.parse_args()
-    start = time.perf_counter()
-    wb, _, exact, loads, true_moment = truth()
+def coverage(wb, exact, loads, true_moment, ends: str, args) -> dict:
+    """The rows of one filter's `ends`: per leg driver and per region, the share of frames the
+    band covers (all frames and the interior) and the filter's bias."""
     topo = wb.topology
     t = np.asarray(exact.t)
     X = np.asarray(exact.q).reshape(FRAMES, -1, 3)
     force, point, moment = (np.asarray(a)[:, 0] for a in (loads.force, loads.point, loads.moment))
     zero = np.zeros_like(force)
     exact_ground = {"r": (force, moment + np.cross(point, force)), "l": (zero, zero)}
-    reference = analysed(wb, t, filtered(topo, X, X, args.cutoff), wb.inertia, exact_ground, args.cutoff)
+    reference = analysed(wb, t, filtered(topo, X, X, args.cutoff, ends), wb.inertia, exact_ground, args.cutoff, ends)
     res = reference.dynamics["mass_orthogonal"]
     names = tuple(moment_columns(res, topo.drivers, reference.joints))
     free = moment_columns(res, topo.drivers, reference.joints)
@@ -129,8 +128,9 @@ def main() -> None:
         inertia = believed_table(wb, rng)
         shift = NOISE.cop_sd * rng.standard_normal(3) * np.array([1.0, 0.0, 1.0])
         ground = {"r": (force, exact_ground["r"][1] + np.cross(shift, force)), "l": (zero, zero)}
-        refilter = PointsRefilter(topo, noisy, X, ground)
-        result = analysed(wb, t, filtered(topo, noisy, X, args.cutoff), inertia, ground, args.cutoff, refilter)
+        refilter = PointsRefilter(topo, noisy, X, ground, ends)
+        data = filtered(topo, noisy, X, args.cutoff, ends)
+        result = analysed(wb, t, data, inertia, ground, args.cutoff, ends, refilter)
         for key, noise in (("noise_free", NOISE), ("truth_with_cutoff", replace(NOISE, cutoff_sd=CUTOFF_SD))):
             u = monte_carlo(result, noise, samples=args.samples, seed=seed, contributions=False)
             assert u.names == names and u.stats["programs_compiled"] == 0
@@ -153,6 +153,24 @@ def main() -> None:
         return float(np.sqrt(np.mean(a[frames][:, [names.index(c) for c in cols]] ** 2)))
 
     inside = slice(INTERIOR, -INTERIOR)
+    out = {"columns": {}, "regions": {}}
+    for label, cols in [(c, [c]) for c in LEGS] + [(r, v) for r, v in regions.items()]:
+        row = {k: share(m, cols) for k, m in covered.items()}
+        row |= {f"{k}_interior": share(m, cols, inside) for k, m in covered.items()}
+        row |= {"bias_rms_nm": rms(bias, cols), "bias_rms_interior_nm": rms(bias, cols, inside)}
+        out["columns" if label in LEGS else "regions"][label] = row
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.uncertainty_truth", description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument("--samples", type=int, default=40)
+    parser.add_argument("--cutoff", type=float, default=6.0, help="the markers' cut-off, Hz")
+    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "uncertainty_truth.json")
+    args = parser.parse_args()
+    start = time.perf_counter()
+    wb, _, exact, loads, true_moment = truth()
     out = {
         "date": date.today().isoformat(),
         "machine": machine(),
@@ -160,27 +178,23 @@ def main() -> None:
         "samples": args.samples,
         "cutoff_hz": args.cutoff,
         "cutoff_sd": CUTOFF_SD,
-        "columns": {},
-        "regions": {},
+        "ends": {ends: coverage(wb, exact, loads, true_moment, ends, args) for ends in ENDS},
         "seconds": 0.0,
     }
-    for label, cols in [(c, [c]) for c in LEGS] + [(r, v) for r, v in regions.items()]:
-        row = {k: share(m, cols) for k, m in covered.items()}
-        row |= {f"{k}_interior": share(m, cols, inside) for k, m in covered.items()}
-        row |= {"bias_rms_nm": rms(bias, cols), "bias_rms_interior_nm": rms(bias, cols, inside)}
-        out["columns" if label in LEGS else "regions"][label] = row
     out["seconds"] = time.perf_counter() - start
     print(f"{args.seeds} seeds × {args.samples} samples, cut-off {args.cutoff:g} Hz, {out['seconds']:.0f} s")
-    print(
-        f"{'':22s} {'noise-free':>10s} {'truth':>7s} {'+cut-off':>9s}   interior (frames {INTERIOR}..−{INTERIOR})"
-        f"             filter bias RMS, N·m (all / interior)"
-    )
-    for label, row in {**out["columns"], **out["regions"]}.items():
+    for ends, rows in out["ends"].items():
         print(
-            f"{label:22s} {row['noise_free']:10.2f} {row['truth']:7.2f} {row['truth_with_cutoff']:9.2f}   "
-            f"{row['noise_free_interior']:.2f} / {row['truth_interior']:.2f} / {row['truth_with_cutoff_interior']:.2f}"
-            f"   {row['bias_rms_nm']:.2f} / {row['bias_rms_interior_nm']:.2f}"
+            f"{ends + ' ends':22s} {'noise-free':>10s} {'truth':>7s} {'+cut-off':>9s}   interior (frames "
+            f"{INTERIOR}..−{INTERIOR})             filter bias RMS, N·m (all / interior)"
         )
+        for label, row in {**rows["columns"], **rows["regions"]}.items():
+            print(
+                f"{label:22s} {row['noise_free']:10.2f} {row['truth']:7.2f} {row['truth_with_cutoff']:9.2f}   "
+                f"{row['noise_free_interior']:.2f} / {row['truth_interior']:.2f} / "
+                f"{row['truth_with_cutoff_interior']:.2f}   {row['bias_rms_nm']:.2f} / "
+                f"{row['bias_rms_interior_nm']:.2f}"
+            )
     args.out.write_text(json.dumps(out, indent=1) + "\n")
 
 

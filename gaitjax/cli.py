@@ -143,6 +143,7 @@ def _analyze_isb(args: argparse.Namespace) -> int:
         trial.t[::fstep],
         segments=SEGMENTS,
         cutoff=args.cutoff,
+        ends=args.ends,
         progress=_progress(time.perf_counter()),
     )
     truth = dict(zip(("hip", "knee", "ankle"), trial.moments[::step].T, strict=True))
@@ -312,6 +313,7 @@ def _analyze(args: argparse.Namespace) -> int:
                 side=args.side,
                 segments=args.segments,
                 cutoff=args.cutoff,
+                ends=args.ends,
                 hip_centre=args.hip_centre,
                 hip_trial=hip_trial,
                 progress=_progress(start, first=plotting),  # the programs are being built by then
@@ -517,6 +519,14 @@ def _analyze_arguments(parser: argparse.ArgumentParser) -> None:
         help="low-pass cut-off of markers and plates: 'auto' (default: the residual closest to white noise), "
         "'residual' (Winter's residual analysis), 'dynamic' (least on-plate base residual force; whole-body and "
         "lower-body trials with plates) or Hz",
+    )
+    parser.add_argument(
+        "--ends",
+        choices=("odd", "curvature"),  # gaitjax.pipeline.condition.ENDS
+        default="odd",
+        help="how the low-pass extends the trial at its ends: 'odd' (default: odd reflection, as other tools) or "
+        "'curvature' (continuing the filtered curvature too, so the first and last accelerations are not pulled "
+        "toward zero)",
     )
     parser.add_argument(
         "--fit",

@@ -109,6 +109,7 @@ def _write(tmp_path, text: str) -> Path:
             r"line 29 \(\[subjects.S03\] marker_map\): marker map plug-in-gait not found; give a TOML file or one",
         ),
         (('cutoff = "residual"', 'cutoff = "residual"\nup = "x"'), r"up must be one of \('y', 'z'\)"),
+        (('cutoff = "residual"', 'cutoff = "residual"\nends = "even"'), r"ends must be one of \('odd', 'curvature'\)"),
         (('cutoff = "residual"', 'cutoff = "residual"\nuncertainty = "bootstrap"'), r"uncertainty must be one of"),
         (('cutoff = "residual"', 'cutoff = "residual"\nsamples = 1'), r"samples must be at least 2"),
         (('cutoff = "residual"', 'cutoff = "residual"\ncop_sd_mm = 5.0'), r"cop_sd_mm sets a source .* uncertainty ="),
@@ -156,6 +157,7 @@ def test_the_inputs_digest_changes_with_every_input(study, tmp_path):
     changed = [
         batch.input_digest(replace(spec, mass=80.0)),
         batch.input_digest(replace(spec, cutoff=6.0)),
+        batch.input_digest(replace(spec, ends="curvature")),
         batch.input_digest(replace(spec, model="lower-body")),
         batch.input_digest(replace(spec, uncertainty="linear")),
         batch.input_digest(replace(spec, uncertainty="linear", noise=(("cop_sd_mm", 5.0),))),

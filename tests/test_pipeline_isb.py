@@ -132,6 +132,34 @@ def test_target_errors_at_a_cut_off_that_allows_them(lab):
     assert ours["knee"] <= 1.05 * classic["knee"], (ours, classic)
 
 
+def test_curvature_ends_take_the_odd_reflections_error_out_of_the_first_and_last_frames():
+    """Noise-free markers at the residual-analysis cut-off: the odd reflection bends the filtered
+    accelerations toward zero over the first and last period of the cut-off, and the hip, whose
+    moment carries the whole leg's accelerations, is 10.0 N·m RMS off the truth over the first and
+    last 10 frames; continuing the curvature takes it to 2.5 (knee 2.65 → 1.31; the ankle, whose
+    load is the foot's alone, 2.99 → 3.30). Stance lies inside the trial: unchanged."""
+    data = isb_running()
+    t, stance = data.t[::100], data.force[::100, 1] > 0
+    points = {name: xyz[::100] for name, xyz in data.points.items()}
+    forces = {"force": data.force[::10], "cop": data.cop_x[::10]}
+    ends = np.r_[np.arange(10), np.arange(len(t) - 10, len(t))]
+    rms = {}
+    for pad in ("odd", "curvature"):
+        result = analyze_sagittal(points, t, forces, data.t[::10], segments=SEGMENTS, cutoff=11.42, ends=pad)
+        assert result.summary()["cutoff_choice"]["ends"] == pad
+        m = result.joint_moments("mass_orthogonal")
+        truth = data.moments[::100]
+        rms[pad] = {"ends": _rms({j: m[j][ends] for j in JOINTS}, truth[ends], slice(None))}
+        rms[pad]["stance"] = _rms(m, truth, stance)
+    print(rms)
+    odd, curvature = rms["odd"], rms["curvature"]
+    assert curvature["ends"]["hip"] <= 0.3 * odd["ends"]["hip"]
+    assert curvature["ends"]["knee"] <= 0.6 * odd["ends"]["knee"]
+    assert curvature["ends"]["ankle"] <= 1.2 * odd["ends"]["ankle"]
+    for j in JOINTS:
+        assert curvature["stance"][j] == pytest.approx(odd["stance"][j], rel=0.01)
+
+
 def test_cli_analyze_writes_everything(tmp_path):
     out = tmp_path / "isb"
     assert main(["analyze", "--example", "isb-running", "--out", str(out)]) == 0

@@ -87,6 +87,39 @@ def test_odd_padding_reproduces_a_line_to_the_ends(lowpass):
     assert np.abs(unpadded - x).max() > 1e-3
 
 
+@pytest.mark.parametrize("lowpass", FILTERS)
+def test_curvature_ends_reproduce_a_parabola_to_the_ends(lowpass):
+    # The odd reflection continues value and slope but reverses the curvature: a parabola comes
+    # back bent at both ends. With the parabola added to the extension at the filtered output's
+    # own end curvature, a parabola maps to itself, up to the start-up transient that a long
+    # extension lets die out.
+    fs, fc = 100.0, 4.0
+    t = np.arange(200) / fs
+    x = 0.3 + 2.0 * t - 1.5 * t**2
+    assert np.abs(np.asarray(lowpass(x, fs, fc)) - x).max() > 5e-4
+    np.testing.assert_allclose(np.asarray(lowpass(x, fs, fc, pad="curvature")), x, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(lowpass(x, fs, fc, pad="curvature", padlen=150)), x, atol=1e-12)
+
+
+def test_curvature_ends_halve_the_end_accelerations_error_of_a_sine():
+    # A sine well inside the pass band: its analytic second derivative against the filtered
+    # signal's (central differences) over the first and last 15 samples; the interior is the
+    # same filter whatever the ends.
+    fs = 100.0
+    t = np.arange(200) / fs
+    w = 2 * np.pi * 1.3
+    x = np.sin(w * t + 0.4)
+
+    def acceleration_error(pad):
+        y = butterworth_lowpass(x, fs, 6.0, pad=pad)
+        error = np.abs(np.gradient(np.gradient(y, 1 / fs), 1 / fs) + w**2 * x)
+        return error[2:15].max(), error[-15:-2].max(), error[60:140].max()
+
+    odd, curvature = acceleration_error("odd"), acceleration_error("curvature")
+    assert curvature[0] < 0.6 * odd[0] and curvature[1] < 0.6 * odd[1]
+    assert curvature[2] == pytest.approx(odd[2], rel=1e-6)
+
+
 @pytest.mark.parametrize("order", [1, 2, 3, 4, 5, 8])
 def test_design_is_scipys_butterworth(order):
     # The same transfer function as scipy.signal.butter (an independent implementation): the
@@ -113,7 +146,7 @@ def test_numpy_filter_is_scipys_sosfiltfilt(pad, order, padlen):
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-13 * np.abs(x).max())
 
 
-@pytest.mark.parametrize("pad", ["odd", "constant"])
+@pytest.mark.parametrize("pad", ["odd", "curvature", "constant"])
 def test_residual_bank_is_the_filter_at_each_cutoff(pad):
     # One pass over time for all cut-offs, each with its own extension length (long at low
     # cut-offs, capped by the trial), gives each cut-off's own filter.
@@ -159,7 +192,7 @@ def test_importing_gaitjax_does_not_import_scipy_signal():
     assert out.stdout.strip() == "False"
 
 
-@pytest.mark.parametrize("pad", ["odd", "even", "constant", None])
+@pytest.mark.parametrize("pad", ["odd", "curvature", "even", "constant", None])
 @pytest.mark.parametrize("order", [2, 3])
 def test_jax_matches_numpy_on_multichannel_arrays(pad, order):
     rng = np.random.default_rng(1)
@@ -170,16 +203,17 @@ def test_jax_matches_numpy_on_multichannel_arrays(pad, order):
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
 
 
-def test_jax_derivatives_are_the_linear_filter_and_its_adjoint():
-    # The filter is linear in x: its JVP along v is the (NumPy) filter of v, and its VJP is the
-    # adjoint, <vjp(w), v> = <w, filter(v)>.
+@pytest.mark.parametrize("pad", ["odd", "curvature"])
+def test_jax_derivatives_are_the_linear_filter_and_its_adjoint(pad):
+    # The filter is linear in x (the curvature ends too: their parabola is linear in x): its JVP
+    # along v is the (NumPy) filter of v, and its VJP is the adjoint, <vjp(w), v> = <w, filter(v)>.
     rng = np.random.default_rng(2)
     x, v, w = rng.normal(size=(3, 120, 2))
-    fn = lambda a: butterworth_lowpass_jax(a, 100.0, 6.0)  # noqa: E731
+    fn = lambda a: butterworth_lowpass_jax(a, 100.0, 6.0, pad=pad)  # noqa: E731
     _, tangent = jax.jvp(fn, (jnp.asarray(x),), (jnp.asarray(v),))
-    np.testing.assert_allclose(tangent, butterworth_lowpass(v, 100.0, 6.0), atol=1e-12)
+    np.testing.assert_allclose(tangent, butterworth_lowpass(v, 100.0, 6.0, pad=pad), atol=1e-12)
     (cotangent,) = jax.vjp(fn, jnp.asarray(x))[1](jnp.asarray(w))
-    adjoint = np.vdot(w, butterworth_lowpass(v, 100.0, 6.0))
+    adjoint = np.vdot(w, butterworth_lowpass(v, 100.0, 6.0, pad=pad))
     assert np.vdot(cotangent, v) == pytest.approx(adjoint, rel=1e-12)
 
 

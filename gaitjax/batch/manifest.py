@@ -5,6 +5,7 @@
 model = "whole-body"            # or "lower-body", or "sagittal" (then also side = "r" | "l");
                                 # default: the model the marker map is for, as gaitjax analyze picks
 cutoff = "auto"                 # or "residual", "dynamic", or a frequency in Hz
+ends = "odd"                    # optional: how the low-pass extends a trial at its ends, or "curvature"
 up = "z"                        # optional: the files' vertical axis, as gaitjax analyze --up
 units = "mm"                    # optional: for marker files whose header declares none
 uncertainty = "linear"          # optional: "off" (default), "linear" or "montecarlo" (gaitjax.uncertainty)
@@ -63,6 +64,7 @@ _TRIAL_KEYS = {
     "model": str,
     "side": str,
     "cutoff": (str, float),
+    "ends": str,
     "up": str,
     "units": str,
     "uncertainty": str,
@@ -94,6 +96,7 @@ class TrialSpec:
     model: str | None = None
     side: str = "r"
     cutoff: str | float = "auto"
+    ends: str = "odd"
     up: str | None = None
     units: str | None = None
     uncertainty: str = "off"
@@ -188,6 +191,7 @@ def load_manifest(path) -> Manifest:
                 ("up", ("y", "z")),
                 ("units", ("mm", "cm", "m")),
                 ("uncertainty", ("off", "linear", "montecarlo")),  # gaitjax.uncertainty.METHODS
+                ("ends", ("odd", "curvature")),  # gaitjax.pipeline.condition.ENDS
             ):
                 if trial.get(key, allowed[0]) not in allowed:
                     raise where.error(theader, key, f"{key} must be one of {allowed}, got {trial[key]!r}")
@@ -207,7 +211,7 @@ def load_manifest(path) -> Manifest:
                 marker_map = str(_existing(root, marker_map, header, "marker_map", where))
             if marker_map is not None:
                 _check_map(marker_map, header, where)
-            keys = ("model", "side", "cutoff", "up", "units", "uncertainty", "samples")
+            keys = ("model", "side", "cutoff", "ends", "up", "units", "uncertainty", "samples")
             options = {k: trial[k] for k in keys if k in trial}
             trials.append(
                 TrialSpec(

@@ -308,6 +308,8 @@ def input_digest(spec: TrialSpec, fitted_with: tuple[TrialSpec, ...] = ()) -> st
     }
     if spec.fit_steps is not None:  # only where given: the digests of trials without it stay as they were
         what["options"]["fit_steps"] = spec.fit_steps
+    if spec.ends != "odd":  # likewise
+        what["options"]["ends"] = spec.ends
     if fitted_with:
         what["fitted_with"] = [input_digest(other) for other in fitted_with]
     return hashlib.sha256(json.dumps(what, sort_keys=True, default=str).encode()).hexdigest()
@@ -359,6 +361,7 @@ def _analyze(spec: TrialSpec):
             side=spec.side,
             segments=spec.segments,
             cutoff=spec.cutoff,
+            ends=spec.ends,
         )
     return replace(result, warnings=tuple(noted) + result.warnings)
 

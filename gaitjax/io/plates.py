@@ -40,7 +40,7 @@ def _frames(idx: np.ndarray) -> str:
 
 
 def resample_reactions(
-    gr: GroundReactions, t, *, cutoff: float | None = None, what: str = "the markers"
+    gr: GroundReactions, t, *, cutoff: float | None = None, what: str = "the markers", pad: str = "odd"
 ) -> GroundReactions:
     """Ground reactions at the times `t` (s), e.g. the marker frames.
 
@@ -51,6 +51,7 @@ def resample_reactions(
     - `cutoff`: low-pass cut-off (Hz) applied before resampling; by default a quarter of the new
       rate (half its Nyquist frequency). Not applied when the new rate is higher.
     - `what`: names the target clock in messages.
+    - `pad`: how the filter extends the reactions at their ends (`gaitjax.signal.butterworth_lowpass`).
 
     **Returns:** `GroundReactions` at `t`, contact threshold and floor unchanged.
     """
@@ -89,8 +90,8 @@ def resample_reactions(
     force, moment = gr.force, gr.moment()
     fc = cutoff if cutoff is not None else rate / 4
     if fc < gr.rate / 2 and src.size >= min_samples():
-        force = butterworth_lowpass(force, gr.rate, fc)
-        moment = butterworth_lowpass(moment, gr.rate, fc)
+        force = butterworth_lowpass(force, gr.rate, fc, pad=pad)
+        moment = butterworth_lowpass(moment, gr.rate, fc, pad=pad)
     return reactions_from_wrench(
         gr.name,
         t,

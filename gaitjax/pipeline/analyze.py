@@ -19,7 +19,7 @@ from ..kinematics.measure import frame_ranges
 from ..signal import FilterError
 from .checks import lab_checks, measured_frames, on_plate_force_rms
 from .plausibility import plausibility_checks, plausibility_warnings, refuse_reversed_plates
-from .condition import condition_markers, filter_markers, filter_points, on_uniform_times, sampling_rate
+from .condition import check_ends, condition_markers, filter_markers, filter_points, on_uniform_times, sampling_rate
 from .ground import filtered_plate, ground_loads, lab_ground, plate_wrench
 from .result import Result
 from .subject import MODELS, Subject, planar_inertia, subject_model
@@ -51,6 +51,7 @@ def analyze_trial(
     cutoff: str | float = "auto",
     same_cutoff: bool = True,
     search_range: str | tuple[float, float] = "markers",
+    ends: str = "odd",
     max_gap: float = 0.2,
     hip_centre: str | None = None,
     hip_trial: MarkerTrial | None = None,
@@ -75,7 +76,7 @@ def analyze_trial(
     - `mass` (kg), `height` (m): the subject; `segments`: measured segment properties (TOML
       path or mapping, `gaitjax.models.anthropometry`) replacing de Leva's. Segment lengths
       not given are the trial averages of the anatomical points.
-    - `cutoff`, `same_cutoff`, `search_range`: as in `analyze_sagittal` (the search range is
+    - `cutoff`, `same_cutoff`, `search_range`, `ends`: as in `analyze_sagittal` (the search range is
       residual analysis'; by default the paper's 2–8 Hz for walking), and ``"dynamic"``: the
       cut-off of `dynamic_grid` with the least on-plate base residual force
       (`dynamic_cutoff`; whole-body and lower-body models, trials with plates). Without
@@ -98,12 +99,13 @@ def analyze_trial(
                 "model: use --cutoff auto, or residual, or a cut-off in Hz"
             )
         options = dict(marker_map=marker_map, mass=mass, height=height, static=static, model=model, side=side)
-        options |= dict(segments=segments, max_gap=max_gap, hip_centre=hip_centre, hip_trial=hip_trial)
+        options |= dict(segments=segments, max_gap=max_gap, hip_centre=hip_centre, hip_trial=hip_trial, ends=ends)
 
         def run(fc, progress=None, same=same_cutoff):
             return analyze_trial(trial, plates, **options, cutoff=fc, same_cutoff=same, progress=progress)
 
         return dynamic_cutoff(run, trial.rate, progress)
+    check_ends(ends)
     describe = subject_model(model)
     check_times(trial.t, len(trial.t), name=f"{trial.source}: the time column")
     refuse_reversed_plates(plates)
@@ -111,13 +113,28 @@ def analyze_trial(
     stage = Stages(progress)
     marker_map, notes, needed = map_for_trial(marker_map, trial, static, describe, side)
     lab, frames, fc, analysis, warnings, conditioning, unfiltered = stage(
-        "filter", condition_markers, trial, needed, max_gap=max_gap, cutoff=cutoff, search_range=search_range
+        "filter",
+        condition_markers,
+        trial,
+        needed,
+        max_gap=max_gap,
+        cutoff=cutoff,
+        search_range=search_range,
+        ends=ends,
     )
     lm = stage("anatomical_points", lab_points, marker_map, lab, plates, describe, side, static, hip_centre, hip_trial)
     cutoffs = (fc, fc if same_cutoff else min(p.rate for p in plates) / 4)  # markers, ground reaction
     feet = describe.feet_points(side, marker_map)
     ground, reactions = stage(
-        "ground_reactions", lab_ground, lm.plates, lab.t, lm.points, feet, cutoff=cutoffs[1], source=lab.source
+        "ground_reactions",
+        lab_ground,
+        lm.plates,
+        lab.t,
+        lm.points,
+        feet,
+        cutoff=cutoffs[1],
+        source=lab.source,
+        ends=ends,
     )
     subject = stage(
         "model", describe.subject, lm.points, lm.vectors, height=height, mass=mass, segments=segments, side=side
@@ -140,9 +157,11 @@ def analyze_trial(
         tuple(feet),
         subject.sides,
         None if same_cutoff else cutoffs[1],
+        ends,
     )
     return replace(
         result,
+        ends=ends,
         checks=checks,
         warnings=result.warnings + plausibility_warnings(checks["plausibility"]),
         refilter=refilter,
@@ -316,7 +335,7 @@ class LabRefilter:
     trial before its low-pass and the markers it filters; the arguments of its anatomical
     points (map, model description, side, static trial, hip method, functional trial); the plates
     in the model's axes; the feet's points; the model's sides; the ground reaction's own cut-off
-    (Hz), ``None`` where it follows the markers' (`same_cutoff`)."""
+    (Hz), ``None`` where it follows the markers' (`same_cutoff`); the filter's `ends`."""
 
     unfiltered: MarkerTrial
     needed: tuple[str, ...]
@@ -325,14 +344,17 @@ class LabRefilter:
     feet: tuple[str, ...]
     sides: tuple[str, ...]
     force_cutoff: float | None
+    ends: str = "odd"
 
     def at(self, fc: float) -> tuple[dict, dict]:
         """``(points and the map's vectors, name → (T, 3); ground, side → (force, moment about
         the origin) (T, 3))`` of the trial low-passed at `fc` (Hz), as the run makes them."""
-        lab = filter_markers(self.unfiltered, self.needed, fc)
+        lab = filter_markers(self.unfiltered, self.needed, fc, self.ends)
         landmarks, _, _ = model_axes_landmarks(self.points_of[0], lab, *self.points_of[1:])
         cutoff = fc if self.force_cutoff is None else self.force_cutoff
-        ground, _ = lab_ground(self.plates, lab.t, landmarks.points, self.feet, cutoff=cutoff, source=lab.source)
+        ground, _ = lab_ground(
+            self.plates, lab.t, landmarks.points, self.feet, cutoff=cutoff, source=lab.source, ends=self.ends
+        )
         return landmarks.points | landmarks.vectors, {s: ground[s] for s in self.sides}
 
 
@@ -341,7 +363,7 @@ class SagittalRefilter:
     """A sagittal leg's points and plate low-passed again at another cut-off as `analyze_sagittal`
     filters them (`at`). **Fields:** the raw points `(T, P, 3)`, their names, the marker rate
     (Hz), the plate's force and moment about the origin at `force_t`, the marker times `t`, the
-    side, the ground reaction's own cut-off (Hz; ``None``: the markers')."""
+    side, the ground reaction's own cut-off (Hz; ``None``: the markers'), the filter's `ends`."""
 
     raw: np.ndarray
     names: tuple[str, ...]
@@ -352,12 +374,13 @@ class SagittalRefilter:
     t: np.ndarray
     side: str
     force_cutoff: float | None
+    ends: str = "odd"
 
     def at(self, fc: float) -> tuple[dict, dict]:
         """``(points, name → (T, 3); ground, side → (force, moment about the origin))`` at `fc` (Hz)."""
-        points, _, _, _ = filter_points(self.raw, self.names, self.fs, cutoff=fc, search_range=None)
+        points, _, _, _ = filter_points(self.raw, self.names, self.fs, cutoff=fc, search_range=None, ends=self.ends)
         cutoff = fc if self.force_cutoff is None else self.force_cutoff
-        force, moment, _ = filtered_plate(self.force, self.moment, self.force_t, self.t, cutoff=cutoff)
+        force, moment, _ = filtered_plate(self.force, self.moment, self.force_t, self.t, cutoff=cutoff, ends=self.ends)
         return points, {self.side: (force, moment)}
 
 
@@ -424,6 +447,7 @@ def analyze_sagittal(
     cutoff: str | float = "auto",
     same_cutoff: bool = True,
     search_range: str | tuple[float, float] = (2.0, 15.0),
+    ends: str = "odd",
     resample_times: bool = False,
     progress=None,
 ) -> Result:
@@ -450,6 +474,10 @@ def analyze_sagittal(
     - `search_range`: band (Hz) for the markers' residual analysis (``cutoff="residual"``). The default 2–15 Hz is
       for running: heel strike puts content above the paper's 8 Hz into the distal markers
       (see `tests/test_signal_isb.py`); pass ``"markers"`` for the paper's 2–8 Hz.
+    - `ends`: how the low-pass extends the trial at its ends (`gaitjax.pipeline.condition.ENDS`):
+      ``"odd"`` (the default: odd reflection, as other tools filter) or ``"curvature"`` (the
+      odd reflection continuing the filtered signal's curvature, so the accelerations are not
+      pulled toward zero over the first and last period of the cut-off: docs/method.md §8).
     - `resample_times`: if ``True``, times need not be uniform: the markers and the plate's
       force and moment are each resampled by cubic spline (`gaitjax.signal.resample`) onto as
       many uniform times from their first time to their last (the mean step: within 1 ms/(T − 1)
@@ -465,6 +493,7 @@ def analyze_sagittal(
             "cutoff='dynamic' needs a lab trial with both legs on plates (analyze_trial): use 'auto', 'residual' "
             "or a cut-off in Hz"
         )
+    check_ends(ends)
     stage = Stages(progress)
     describe = MODELS["sagittal"]
     topology = describe.topology(side)
@@ -481,16 +510,16 @@ def analyze_sagittal(
     prepare_programs(topology, side)
     fs = float(rate) if rate is not None else sampling_rate(t)
     filtered, fc, analysis, warnings = stage(
-        "filter", filter_points, raw, names, fs, cutoff=cutoff, search_range=search_range
+        "filter", filter_points, raw, names, fs, cutoff=cutoff, search_range=search_range, ends=ends
     )
     plate = (force, moment, force_t)
     force, moment, fc_plate = stage(
-        "ground_reactions", filtered_plate, force, moment, force_t, t, cutoff=fc if same_cutoff else None
+        "ground_reactions", filtered_plate, force, moment, force_t, t, cutoff=fc if same_cutoff else None, ends=ends
     )
     ground = {side: (force, moment)}
     subject = Subject(topology, filtered, planar_inertia(topology, segments), side, {side: describe.joints(side)}, {})
     solved = solve_variants(subject, t, ground_loads(topology, ground), stage)
     about = {"model": "sagittal", "side": side}
     result = Result.of(t, (fc, fc_plate), analysis, filtered, ground, subject, solved, about, stage, warnings)
-    refilter = SagittalRefilter(raw, tuple(names), fs, *plate, t, side, None if same_cutoff else fc_plate)
-    return replace(result, refilter=refilter)
+    refilter = SagittalRefilter(raw, tuple(names), fs, *plate, t, side, None if same_cutoff else fc_plate, ends)
+    return replace(result, ends=ends, refilter=refilter)

@@ -25,6 +25,8 @@ from .plausibility import marker_defects, spectrum_frequency
 
 __all__ = [
     "CUTOFF_METHODS",
+    "ENDS",
+    "check_ends",
     "condition_markers",
     "filter_markers",
     "filter_points",
@@ -89,13 +91,25 @@ CUTOFF_METHODS = ("auto", "residual", "dynamic")
 least on-plate base residual force (`analyze_trial`; docs/method.md §8)."""
 
 
-def marker_cutoff(x, fs: float, cutoff, search_range, channels):
+ENDS = ("odd", "curvature")
+"""How the low-pass extends a trial at its ends (`gaitjax.signal.butterworth_lowpass`'s ``pad``):
+``odd`` the odd reflection (value and slope continued, as other tools filter: the default),
+``curvature`` the odd reflection continuing the filtered signal's curvature too (docs/method.md §8)."""
+
+
+def check_ends(ends) -> None:
+    """Refuse an `ends` that is not one of `ENDS`."""
+    if ends not in ENDS:
+        raise FilterError(f"ends must be one of {', '.join(map(repr, ENDS))}, got {ends!r}.")
+
+
+def marker_cutoff(x, fs: float, cutoff, search_range, channels, ends: str = "odd"):
     """The markers' cut-off (Hz), the analysis behind it (`WhitenessAnalysis` for ``"auto"``,
     `ResidualAnalysis` for ``"residual"``, ``None`` if given) and the warnings it calls for.
     `channels`: the names of `x`'s coordinates; constant ones (z of planar data) are left out of
-    the choice and its warnings."""
+    the choice and its warnings. `ends`: the filter's ``pad`` (`gaitjax.signal.butterworth_lowpass`)."""
     if cutoff == "auto":
-        analysis = whiteness_cutoff(x, fs, channels=channels)
+        analysis = whiteness_cutoff(x, fs, channels=channels, pad=ends)
         return analysis.cutoff, analysis, whiteness_warnings(analysis)
     if cutoff != "residual":
         return float(cutoff), None, ()
@@ -108,7 +122,9 @@ def marker_cutoff(x, fs: float, cutoff, search_range, channels):
     if not used.any():
         raise FilterError("every marker coordinate is constant: there is nothing to analyse; give the cut-off in Hz.")
     names = [c for c, u in zip(channels, used, strict=True) if u]
-    analysis = residual_analysis(flat[:, used], fs, search_range=search_range, noise_region=noise, channels=names)
+    analysis = residual_analysis(
+        flat[:, used], fs, search_range=search_range, noise_region=noise, channels=names, pad=ends
+    )
     return largest_cutoff(analysis), analysis, edge_warnings(analysis)
 
 
@@ -144,10 +160,11 @@ def edge_warnings(analysis) -> tuple[str, ...]:
     return tuple(out)
 
 
-def condition_markers(trial: MarkerTrial, needed, *, max_gap: float, cutoff, search_range):
+def condition_markers(trial: MarkerTrial, needed, *, max_gap: float, cutoff, search_range, ends: str = "odd"):
     """A lab trial's `needed` markers with the frames that cannot be data made gaps
     (`marker_defects`: at the origin, or jumping), trimmed (`trim_to_seen`, gaps up to `max_gap`
-    s filled) and low-passed in all three file axes at one cut-off (`marker_cutoff`).
+    s filled) and low-passed in all three file axes at one cut-off (`marker_cutoff`), the trial
+    extended at its `ends` as the filter's ``pad`` says.
     **Returns:** ``(trial, (first frame, frames dropped), cut-off, analysis, warnings, conditioning,
     unfiltered)``, `conditioning` the defects found and the frequency below which 99 % of the
     markers' power lies (`spectrum_frequency`), for `plausibility_checks`; `unfiltered` the trial
@@ -160,25 +177,27 @@ def condition_markers(trial: MarkerTrial, needed, *, max_gap: float, cutoff, sea
     cols = [lab.index(n) for n in needed]
     coordinates = [f"{n} {axis}" for n in needed for axis in "xyz"]  # the file's axes
     conditioning |= {"spectrum_99_hz": spectrum_frequency(lab.positions[:, cols], lab.rate), "rate_hz": lab.rate}
-    fc, analysis, warnings = marker_cutoff(lab.positions[:, cols], lab.rate, cutoff, search_range, coordinates)
-    filtered = filter_markers(lab, needed, fc)
+    fc, analysis, warnings = marker_cutoff(lab.positions[:, cols], lab.rate, cutoff, search_range, coordinates, ends)
+    filtered = filter_markers(lab, needed, fc, ends)
     return filtered, (first, dropped), fc, analysis, warnings, conditioning, lab
 
 
-def filter_markers(trial: MarkerTrial, needed, fc: float) -> MarkerTrial:
-    """`trial` with its `needed` markers low-passed at `fc` (Hz), in all three file axes."""
+def filter_markers(trial: MarkerTrial, needed, fc: float, ends: str = "odd") -> MarkerTrial:
+    """`trial` with its `needed` markers low-passed at `fc` (Hz), in all three file axes, the
+    trial extended at its `ends` as the filter's ``pad`` says."""
     cols = [trial.index(n) for n in needed]
     positions = trial.positions.copy()
-    positions[:, cols] = butterworth_lowpass(positions[:, cols], trial.rate, fc)
+    positions[:, cols] = butterworth_lowpass(positions[:, cols], trial.rate, fc, pad=ends)
     return replace(trial, positions=positions)
 
 
-def filter_points(raw: np.ndarray, names, fs: float, *, cutoff, search_range):
+def filter_points(raw: np.ndarray, names, fs: float, *, cutoff, search_range, ends: str = "odd"):
     """Planar points `raw` `(T, P, 3)` (x forward, y up) low-passed in x and y at one cut-off
-    (`marker_cutoff`); z is kept. **Returns:** ``(name → (T, 3), cut-off, analysis, warnings)``."""
+    (`marker_cutoff`), extended at their `ends` as the filter's ``pad`` says; z is kept.
+    **Returns:** ``(name → (T, 3), cut-off, analysis, warnings)``."""
     planar = raw[:, :, :2]
     coordinates = [f"{n} {axis}" for n in names for axis in "xy"]
-    fc, analysis, warnings = marker_cutoff(planar, fs, cutoff, search_range, coordinates)
+    fc, analysis, warnings = marker_cutoff(planar, fs, cutoff, search_range, coordinates, ends)
     filtered = raw.copy()
-    filtered[:, :, :2] = butterworth_lowpass(planar, fs, fc)
+    filtered[:, :, :2] = butterworth_lowpass(planar, fs, fc, pad=ends)
     return {n: filtered[:, i] for i, n in enumerate(names)}, fc, analysis, warnings

@@ -35,28 +35,35 @@ def plate_wrench(forces) -> tuple[np.ndarray, np.ndarray]:
     return f, m
 
 
-def filtered_plate(force, moment, force_t, t, *, cutoff: float | None):
+def filtered_plate(force, moment, force_t, t, *, cutoff: float | None, ends: str = "odd"):
     """One plate's force and moment `(F, 3)` at `force_t`, low-passed at `cutoff` (Hz; ``None``:
-    the force's own residual analysis, ``"forces"`` range) and resampled to the times `t`.
-    **Returns:** ``(force (T, 3), moment (T, 3), cut-off)``."""
+    the force's own residual analysis, ``"forces"`` range) with the trial's `ends` (the filter's
+    ``pad``) and resampled to the times `t`. **Returns:** ``(force (T, 3), moment (T, 3), cut-off)``."""
     fs = float(1.0 / np.median(np.diff(force_t)))
     if cutoff is None:
-        cutoff = float(np.max(residual_analysis(force[:, :2], fs, search_range="forces").cutoff))
+        cutoff = float(np.max(residual_analysis(force[:, :2], fs, search_range="forces", pad=ends).cutoff))
     return (
-        resample(force_t, butterworth_lowpass(force, fs, cutoff), t),
-        resample(force_t, butterworth_lowpass(moment, fs, cutoff), t),
+        resample(force_t, butterworth_lowpass(force, fs, cutoff, pad=ends), t),
+        resample(force_t, butterworth_lowpass(moment, fs, cutoff, pad=ends), t),
         cutoff,
     )
 
 
 def lab_ground(
-    plates: Sequence[GroundReactions], t, points: Mapping[str, np.ndarray], feet_points, *, cutoff: float, source: str
+    plates: Sequence[GroundReactions],
+    t,
+    points: Mapping[str, np.ndarray],
+    feet_points,
+    *,
+    cutoff: float,
+    source: str,
+    ends: str = "odd",
 ):
-    """The plates low-passed at `cutoff` (Hz), at the marker times `t`, each assigned to the foot
-    standing on it (`gaitjax.io.assign_plates`; a foot is its `feet_points`, ``…_r``/``…_l``;
-    a side without any is not a foot).
+    """The plates low-passed at `cutoff` (Hz) with the trial's `ends`, at the marker times `t`,
+    each assigned to the foot standing on it (`gaitjax.io.assign_plates`; a foot is its
+    `feet_points`, ``…_r``/``…_l``; a side without any is not a foot).
     **Returns:** ``(side → (force (T, 3), moment about the origin (T, 3)), the assignment)``."""
-    at_frames = [resample_reactions(p, t, cutoff=cutoff, what=source) for p in plates]
+    at_frames = [resample_reactions(p, t, cutoff=cutoff, what=source, pad=ends) for p in plates]
     names = {name: [p for p in feet_points if p.endswith(f"_{s}")] for name, s in _FEET}
     names = {name: ps for name, ps in names.items() if ps}
     feet = {name: np.stack([points[p] for p in ps], axis=1) for name, ps in names.items()}

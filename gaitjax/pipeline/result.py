@@ -31,7 +31,8 @@ class Result:
 
     **Fields:**
     - `t` `(T,)` marker times (s).
-    - `cutoff`: markers' cut-off (Hz); `force_cutoff`: the ground reaction's (Hz).
+    - `cutoff`: markers' cut-off (Hz); `force_cutoff`: the ground reaction's (Hz); `ends`: how
+      the low-pass extended the trial at its ends (`gaitjax.pipeline.condition.ENDS`).
     - `residual`: what chose the markers' cut-off: a `WhitenessAnalysis` (``auto``), a
       `ResidualAnalysis` (``residual``), ``None`` if it was given (or ``dynamic``: then
       `dynamic_curve` holds the on-plate base residual force at each cut-off tried).
@@ -81,6 +82,7 @@ class Result:
     dynamic_curve: dict | None = None
     uncertainty: object = None
     refilter: object = None
+    ends: str = "odd"
 
     @classmethod
     def of(cls, t, cutoffs, residual, points, ground, subject, solved, about, stage, warnings, landmarks=None):
@@ -201,7 +203,7 @@ class Result:
     def cutoff_choice(self) -> dict:
         """For `summary.json`: which method chose the markers' cut-off, why, and its curve."""
         method, a = self.cutoff_method, self.residual
-        out = {"method": method, "cutoff_hz": self.cutoff}
+        out = {"method": method, "cutoff_hz": self.cutoff, "ends": self.ends}
         if method == "auto":
             out |= {
                 "why": f"the residual of the filter is closest to white noise at this cut-off: least mean squared "

@@ -25,7 +25,15 @@ then a zero-phase filter with real frequency response `|H(f)|²`.
 **Ends of a trial.** Before filtering, the trial is extended at both ends (by default with an
 odd reflection about the end sample, which continues the value and slope), the recursion is
 started in the steady state of the first (last) extended sample, and the extension is cut off
-again — the scheme of `scipy.signal.sosfiltfilt`, computed here in NumPy (`butterworth_lowpass`,
+again — the scheme of `scipy.signal.sosfiltfilt`. The odd reflection reverses the curvature:
+the filtered second derivative is pulled toward zero over about a period of the cut-off at each
+end. ``pad="curvature"`` adds to the odd extension the parabola ``2 c k²`` (``k`` samples beyond
+the end) whose ``c`` is half the *filtered* signal's second difference at that end: the filter is
+linear, so the output's end curvatures are affine in the two ``c``, and three odd runs give the
+fixed point exactly. It continues value, slope and curvature (a quadratic passes unchanged), and
+its ``c`` is as smooth as the filter makes the signal: no window to choose. Both ends of each
+channel are solved together.
+The scheme is computed here in NumPy (`butterworth_lowpass`,
 and `residual_rms` for a bank of cut-offs at once) and in JAX (`butterworth_lowpass_jax`,
 jit-able, differentiable in `x`). SciPy's signal package is not imported: it costs more than a
 second at start-up, longer than a whole trial takes to filter.
@@ -49,7 +57,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-Pad = Literal["odd", "even", "constant"] | None
+Pad = Literal["odd", "curvature", "even", "constant"] | None
 
 _PASSES = 2  # forward and backward
 _BANK_ELEMENTS = 1 << 19  # samples × channels × cut-offs per pass of a bank: cache-sized blocks
@@ -107,7 +115,9 @@ def butterworth_lowpass(
     - `corrected`: apply Winter's double-pass correction, so the zero-phase filter is −3 dB at
       `fc`. If `False`, the single pass is designed at `fc` and the double pass is −6 dB there.
     - `pad`: how the trial is extended at each end: `"odd"` (odd reflection about the end
-      sample), `"even"` (mirror), `"constant"` (repeat the end sample) or `None` (no extension).
+      sample), `"curvature"` (the odd reflection continuing the filtered signal's curvature
+      too: module docstring), `"even"` (mirror), `"constant"` (repeat the end sample) or `None`
+      (no extension).
     - `padlen`: samples added at each end; by default three periods of the design cut-off,
       `ceil(3 fs / f_d)` (13 time constants of the second-order filter, so the start-up
       transient has died out before the trial begins), capped at the trial length minus one.
@@ -252,14 +262,14 @@ def _plan(shape, axis, fs, fc, order, corrected, pad, padlen):
     """Check the static arguments; return the SOS coefficients and the extension length."""
     if not (isinstance(order, int) and order >= 1):
         raise FilterError(f"order must be a positive integer, got {order!r}.")
-    if pad not in ("odd", "even", "constant", None):
-        raise FilterError(f"pad must be 'odd', 'even', 'constant' or None, got {pad!r}.")
+    if pad not in ("odd", "curvature", "even", "constant", None):
+        raise FilterError(f"pad must be 'odd', 'curvature', 'even', 'constant' or None, got {pad!r}.")
     if not -len(shape) <= axis < len(shape):
         raise FilterError(f"axis {axis} is out of range for an array of shape {shape}.")
     _check_cutoff(fs, fc)
     fd = design_cutoff(fs, fc, order=order) if corrected else fc
     n = shape[axis]
-    needed = min_samples(order)
+    needed = max(min_samples(order), 3 if pad == "curvature" else 0)
     if padlen is not None and pad is not None:
         needed = max(needed, padlen + 1)
     if n < needed:
@@ -295,14 +305,17 @@ def _check_finite(x: np.ndarray, axis: int, who: str) -> None:
     )
 
 
-def _zero_phase(x: np.ndarray, sos: np.ndarray, padlens: np.ndarray, pad: Pad) -> np.ndarray:
+def _zero_phase(x: np.ndarray, sos: np.ndarray, padlens: np.ndarray, pad: Pad, bend=(0.0, 0.0)) -> np.ndarray:
     """Forward–backward runs of a bank of cascades over axis 0 of `x` `(T, C)`: `sos`
     `(F, n_sections, 6)` and extension lengths `padlens` `(F,)`, one per filter; `(F, T, C)`.
 
     All filters step through one common time axis, extended by the longest extension ``P`` at
     each end. A filter with a shorter extension ``p`` sees its first (last) extended sample held
     constant beyond ``p`` and starts from the steady state there: a filter in steady state stays
-    in it, so each one computes exactly its own extension's run."""
+    in it, so each one computes exactly its own extension's run. `bend`: the ``c`` of the odd
+    extension's parabola ``2 c k²`` at the start and at the end (`_curvature_continued`)."""
+    if pad == "curvature":
+        return _curvature_continued(x, sos, padlens)
     T, C = x.shape
     F = len(sos)
     P = int(padlens.max())
@@ -317,12 +330,45 @@ def _zero_phase(x: np.ndarray, sos: np.ndarray, padlens: np.ndarray, pad: Pad) -
     anchor = np.where(j < 0, 0, T - 1)
     extended = x[source.T]  # (L, F, C)
     extended[odd] = 2 * x[anchor[odd]][:, None] - extended[odd]
+    if pad == "odd" and any(bend):
+        beyond = np.abs(source - anchor[None]).T  # (L, F): k, held beyond the filter's own extension
+        c = np.where(j < 0, bend[0], np.where(j >= T, bend[1], 0.0))[:, None]
+        extended += (2.0 * c * beyond**2)[:, :, None]
     forward = _cascade(sos, extended)
     # Backward, from the end of each filter's own extension (held beyond it).
     last = P + T - 1 + padlens  # (F,)
     rows = np.minimum(np.arange(L)[::-1, None], last[None])  # (L, F): backward step → forward row
     backward = _cascade(sos, forward[rows, np.arange(F)])
     return backward[::-1][P : P + T].transpose(1, 0, 2)
+
+
+def _curvature_combined(flat, start, end):
+    """``flat + c₀ start + c₁ end`` (time on axis 0, NumPy or JAX arrays): `flat` the odd run,
+    `start` and `end` the responses to a unit parabola at each end; ``c = (I − B)⁻¹ a``, with
+    ``a`` the odd run's end curvatures (half the second difference at the first and the last
+    sample) and ``B`` the responses' (module docstring)."""
+
+    def curvatures(y):
+        return (y[0] - 2 * y[1] + y[2]) / 2, (y[-1] - 2 * y[-2] + y[-3]) / 2
+
+    a0, a1 = curvatures(flat)
+    (b00, b10), (b01, b11) = curvatures(start), curvatures(end)
+    det = (1 - b00) * (1 - b11) - b01 * b10
+    c0 = ((1 - b11) * a0 + b01 * a1) / det
+    c1 = (b10 * a0 + (1 - b00) * a1) / det
+    return flat + c0 * start + c1 * end
+
+
+def _curvature_continued(x: np.ndarray, sos: np.ndarray, padlens: np.ndarray) -> np.ndarray:
+    """`_zero_phase` with ``pad="curvature"``: the odd run and the responses to a unit parabola
+    at each end (the filter is linear: the odd runs of a zero channel bent at one end), combined
+    by `_curvature_combined`."""
+    zero = np.zeros((len(x), 1))
+    flat = _zero_phase(x, sos, padlens, "odd")
+    start = _zero_phase(zero, sos, padlens, "odd", bend=(1.0, 0.0))
+    end = _zero_phase(zero, sos, padlens, "odd", bend=(0.0, 1.0))
+    runs = (r.swapaxes(0, 1) for r in (flat, start, end))  # time first
+    return _curvature_combined(*runs).swapaxes(0, 1)
 
 
 def _cascade(sos: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -376,15 +422,24 @@ def _static(a: np.ndarray) -> tuple[tuple[float, ...], ...]:
 
 @functools.partial(jax.jit, static_argnames=("sos", "zi", "pad", "padlen"))
 def _filtfilt(x: jax.Array, sos, zi, pad: Pad, padlen: int) -> jax.Array:
-    """Forward–backward run of the cascade `sos` over axis 0 of `x`, as `sosfiltfilt` does."""
+    """Forward–backward run of the cascade `sos` over axis 0 of `x`, as `sosfiltfilt` does
+    (``pad="curvature"``: three odd runs, `_curvature_combined`)."""
     sos, zi = np.array(sos), np.array(zi)
-    y = _sosfilt_scan(sos, zi, _extend(x, pad, padlen))
-    y = _sosfilt_scan(sos, zi, y[::-1])[::-1]
-    return y[padlen : y.shape[0] - padlen]
+
+    def run(x, bend=(0.0, 0.0)):
+        y = _sosfilt_scan(sos, zi, _extend(x, "odd" if pad == "curvature" else pad, padlen, bend))
+        y = _sosfilt_scan(sos, zi, y[::-1])[::-1]
+        return y[padlen : y.shape[0] - padlen]
+
+    if pad != "curvature":
+        return run(x)
+    zero = jnp.zeros((x.shape[0],) + (1,) * (x.ndim - 1), x.dtype)  # the filter is linear
+    return _curvature_combined(run(x), run(zero, (1.0, 0.0)), run(zero, (0.0, 1.0)))
 
 
-def _extend(x: jax.Array, pad: Pad, padlen: int) -> jax.Array:
-    """Extend `x` along axis 0 by `padlen` samples at each end, as `scipy.signal` does."""
+def _extend(x: jax.Array, pad: Pad, padlen: int, bend=(0.0, 0.0)) -> jax.Array:
+    """Extend `x` along axis 0 by `padlen` samples at each end, as `scipy.signal` does; the odd
+    extension plus ``2 c k²`` with `bend` the ``c`` at the start and at the end."""
     if not padlen:
         return x
     first, last = x[:1], x[-1:]
@@ -395,8 +450,9 @@ def _extend(x: jax.Array, pad: Pad, padlen: int) -> jax.Array:
         left = x[padlen:0:-1]
         right = x[-2 : -padlen - 2 : -1]
         if pad == "odd":
-            left = 2 * first - left
-            right = 2 * last - right
+            k = jnp.arange(1, padlen + 1, dtype=x.dtype).reshape((-1,) + (1,) * (x.ndim - 1))
+            left = 2 * first - left + 2 * bend[0] * k[::-1] ** 2
+            right = 2 * last - right + 2 * bend[1] * k**2
     return jnp.concatenate([left, x, right], axis=0)
 
 

@@ -90,7 +90,7 @@ def _directions(result, noise: NoiseModel, rng, k: int):
             source.append("hip_centre")
     fs = 1.0 / float(np.median(np.diff(t)))
     white = rng.standard_normal((k, *X.shape)) * moving
-    dirs.extend(butterworth_lowpass(white, fs, result.cutoff, axis=1))
+    dirs.extend(butterworth_lowpass(white, fs, result.cutoff, axis=1, pad=result.ends))
     scale.extend([noise.marker_noise(result.residual) / np.sqrt(k)] * k)
     source.extend(["markers"] * k)
     return np.array(dirs), np.array(scale), source

@@ -120,7 +120,7 @@ def draw(result, noise: NoiseModel, n: int, rng: np.random.Generator) -> Draws:
     if sd > 0:
         white = sd * rng.standard_normal(offsets.shape) * moving
         for c in np.unique(cutoffs):  # through the filter at each sample's cut-off
-            offsets[cutoffs == c] = butterworth_lowpass(white[cutoffs == c], fs, float(c), axis=1)
+            offsets[cutoffs == c] = butterworth_lowpass(white[cutoffs == c], fs, float(c), axis=1, pad=result.ends)
     methods = hip_methods(result)
     for k, p in enumerate(names):
         s = noise.hip_centre_sd.get(methods.get(p), 0.0)
