@@ -389,6 +389,7 @@ def test_c3d_mangled(scratch, data):
 
 @fuzz(400)
 @given(st.lists(st.tuples(st.integers(0, len(SYNTHETIC) - 1), st.integers(0, 255)), min_size=1, max_size=4))
+@example([(20, 1)])  # the header's copy of the rate 100.0000076 Hz: the rate is POINT:RATE's
 def test_c3d_flipped_bytes(scratch, flips):
     """A flipped byte may leave a valid file (a letter of a label, a marker's coordinate or
     residual): then it reads; otherwise it is refused. Nothing else escapes, nothing crashes."""

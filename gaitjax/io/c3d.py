@@ -109,6 +109,12 @@ def _param(params: dict, group: str, name: str):
     return g[name]["value"] if name in g else None
 
 
+def _declared(params: dict, group: str, otherwise: float) -> float:
+    """`group`'s RATE parameter (Hz), or `otherwise` where the file has none."""
+    value = _param(params, group, "RATE")
+    return float(value[0]) if value is not None and len(value) else float(otherwise)
+
+
 def _text(params: dict, group: str, name: str, source: str) -> tuple[str, ...]:
     """A text parameter's strings (``()`` when absent); refused when it holds numbers."""
     value = _param(params, group, name)
@@ -296,7 +302,9 @@ def read_c3d(path, *, up: str | None = None, threshold: float = 20.0, units: str
         raise UnitsError(f"{source}: POINT:UNITS says {declared[0]} but units={units!r} was passed.")
     units = (declared[0],) if declared and declared[0].strip() else (units,)
     scale = length_scale(units[0], source, "POINT:UNITS")
-    rate = check_rate(header["points"]["frame_rate"], source, "POINT:RATE")
+    # The parameters' rates, not those ezc3d derives from the header's copy of POINT:RATE, which
+    # `_layout` allows 10⁻⁴ of it (a damaged low byte).
+    rate = check_rate(_declared(params, "POINT", header["points"]["frame_rate"]), source, "POINT:RATE")
     first = int(header["points"]["first_frame"])
     labels = _text(params, "POINT", "LABELS", source)
     n = pts.shape[1]
@@ -311,7 +319,8 @@ def read_c3d(path, *, up: str | None = None, threshold: float = 20.0, units: str
     t = (first + np.arange(frames)) / rate
 
     analog = np.asarray(c["data"]["analogs"][0], dtype=np.float64).T  # (N, C)
-    arate = check_rate(float(header["analogs"]["frame_rate"]) or rate, source, "ANALOG:RATE")
+    arate = _declared(params, "ANALOG", header["analogs"]["frame_rate"])
+    arate = check_rate(arate or rate, source, "ANALOG:RATE")
     ta = first / rate + np.arange(analog.shape[0]) / arate
     alabels = _text(params, "ANALOG", "LABELS", source)
     alabels += tuple(f"channel {j + 1}" for j in range(len(alabels), analog.shape[1]))
