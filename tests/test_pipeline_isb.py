@@ -192,3 +192,20 @@ def test_cli_analyze_writes_everything(tmp_path):
     assert choice["cutoff_hz"] == choice["fc_grid_hz"][int(np.argmin(choice["whiteness"]))]
     assert summary["max_constraint_violation"]["after_projection"] <= 1e-12
     assert set(summary["timings_s"]) >= {"filter", "consistent_kinematics", "inverse_dynamics_consistent"}
+
+
+def test_cli_ends_are_the_filters_and_change_only_the_trials_ends(tmp_path):
+    """``--ends curvature`` is recorded in summary.json and filters the trial as the library
+    does: the moments agree with the odd extension's inside the trial and differ at its ends."""
+    moments = {}
+    for pad in ("odd", "curvature"):
+        out = tmp_path / pad
+        assert main(["analyze", "--example", "isb-running", "--cutoff", "11.42", "--ends", pad, "--out", str(out)]) == 0
+        assert json.loads((out / "summary.json").read_text())["cutoff_choice"]["ends"] == pad
+        with open(out / "moments.csv", newline="") as fh:
+            rows = list(csv.reader(fh))
+        hip = [h.split(" [")[0] for h in rows[0]].index("hip_r_flexion")
+        moments[pad] = np.array([float(r[hip]) for r in rows[1:]])
+    change = np.abs(moments["curvature"] - moments["odd"])
+    assert change[20:-20].max() < 2e-4 * np.abs(moments["odd"]).max()  # the parabola dies out inside
+    assert change[:3].max() > 1.0 and change[-3:].max() > 1.0  # N·m
