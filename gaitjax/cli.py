@@ -152,7 +152,7 @@ def _analyze_isb(args: argparse.Namespace) -> int:
     summary = result.summary()
     print(
         f"ISB simulated running: {len(t)} frames at {args.rate:g} Hz, plate at {args.force_rate:g} Hz, "
-        f"cut-off {result.cutoff:.2f} Hz ({result.cutoff_method}; markers and plate)"
+        f"cut-off {result.cutoff:.2f} Hz ({result.cutoff_method}; markers and plate{_ends(result)})"
     )
     print(
         "max |Φ| before / after projection: {before_projection:.3e} / {after_projection:.3e}".format(
@@ -223,6 +223,11 @@ def _print_warnings(result) -> None:
     """The run's warnings (`Result.warnings`, also in summary.json), on stdout."""
     for w in result.warnings:
         print(f"warning: {w}")
+
+
+def _ends(result) -> str:
+    """How the printed cut-off line names the filter's ends: nothing for the default."""
+    return "" if result.ends == "odd" else f"; {result.ends} ends"
 
 
 def _cutoff(value: str) -> str | float:
@@ -336,9 +341,10 @@ def _analyze(args: argparse.Namespace) -> int:
         return 2
     s = result.summary()
     c = s["checks"]
+    phi = s["max_constraint_violation"]
     print(
-        f"cut-off {result.cutoff:.2f} Hz ({result.cutoff_method}; markers and plates); max |Φ| before / after "
-        "projection: {before_projection:.3e} / {after_projection:.3e}".format(**s["max_constraint_violation"])
+        f"cut-off {result.cutoff:.2f} Hz ({result.cutoff_method}; markers and plates{_ends(result)}); max |Φ| before "
+        f"/ after projection: {phi['before_projection']:.3e} / {phi['after_projection']:.3e}"
     )
     pf = c["peak_plantarflexor_moment_nm_per_kg"]
     print(

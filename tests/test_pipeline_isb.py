@@ -194,13 +194,15 @@ def test_cli_analyze_writes_everything(tmp_path):
     assert set(summary["timings_s"]) >= {"filter", "consistent_kinematics", "inverse_dynamics_consistent"}
 
 
-def test_cli_ends_are_the_filters_and_change_only_the_trials_ends(tmp_path):
-    """``--ends curvature`` is recorded in summary.json and filters the trial as the library
-    does: the moments agree with the odd extension's inside the trial and differ at its ends."""
+def test_cli_ends_are_the_filters_and_change_only_the_trials_ends(tmp_path, capsys):
+    """``--ends curvature`` is printed, recorded in summary.json and filters the trial as the
+    library does: the moments agree with the odd extension's inside the trial and differ at its
+    ends."""
     moments = {}
     for pad in ("odd", "curvature"):
         out = tmp_path / pad
         assert main(["analyze", "--example", "isb-running", "--cutoff", "11.42", "--ends", pad, "--out", str(out)]) == 0
+        assert ("curvature ends" in capsys.readouterr().out) == (pad == "curvature")
         assert json.loads((out / "summary.json").read_text())["cutoff_choice"]["ends"] == pad
         with open(out / "moments.csv", newline="") as fh:
             rows = list(csv.reader(fh))
