@@ -25,7 +25,7 @@ from gaitjax.cli import main
 from gaitjax.examples.isb import SEGMENTS, isb_running
 from gaitjax.pipeline import VARIANTS, analyze_sagittal
 from gaitjax.pipeline.ground import plate_wrench
-from gaitjax.signal import butterworth_lowpass
+from gaitjax.signal import FilterError, butterworth_lowpass
 from gaitjax.testing.newton_euler import classic_newton_euler
 
 TARGET_RMS = {"hip": 14.0, "knee": 7.5, "ankle": 6.0}  # stance RMS error a good method reaches here, N·m
@@ -211,3 +211,9 @@ def test_cli_ends_are_the_filters_and_change_only_the_trials_ends(tmp_path, caps
     change = np.abs(moments["curvature"] - moments["odd"])
     assert change[20:-20].max() < 2e-4 * np.abs(moments["odd"]).max()  # the parabola dies out inside
     assert change[:3].max() > 1.0 and change[-3:].max() > 1.0  # N·m
+
+
+def test_other_ends_are_refused_before_any_work(lab):
+    data, points, t, forces, _, _ = lab
+    with pytest.raises(FilterError, match=r"ends must be one of 'odd', 'curvature', got 'even'"):
+        analyze_sagittal(points, t, forces, data.t[::10], segments=SEGMENTS, ends="even")

@@ -29,14 +29,16 @@ again — the scheme of `scipy.signal.sosfiltfilt`. The odd reflection reverses 
 the filtered second derivative is pulled toward zero over about a period of the cut-off at each
 end. ``pad="curvature"`` adds to the odd extension the parabola ``2 c k²`` (``k`` samples beyond
 the end) whose ``c`` is half the *filtered* signal's second difference at that end: the filter is
-linear, so the output's end curvatures are affine in the two ``c``, and three odd runs give the
-fixed point exactly. It continues value, slope and curvature (a quadratic passes unchanged), and
-its ``c`` is as smooth as the filter makes the signal: no window to choose. Both ends of each
+linear, so the output's end curvatures are affine in the two ``c``, and three odd runs (the
+trial's, and a zero channel's bent at either end) give the fixed point exactly. It continues
+value, slope and curvature (a parabola passes unchanged, to the start-up transient), and its
+``c`` is as smooth as the filter makes the signal: no window to choose. Both ends of each
 channel are solved together.
-The scheme is computed here in NumPy (`butterworth_lowpass`,
-and `residual_rms` for a bank of cut-offs at once) and in JAX (`butterworth_lowpass_jax`,
-jit-able, differentiable in `x`). SciPy's signal package is not imported: it costs more than a
-second at start-up, longer than a whole trial takes to filter.
+
+The filter is computed here in NumPy (`butterworth_lowpass`, and `residual_rms` for a bank of
+cut-offs at once) and in JAX (`butterworth_lowpass_jax`, jit-able, differentiable in `x`).
+SciPy's signal package is not imported: it costs more than a second at start-up, longer than a
+whole trial takes to filter.
 
 **Design.** `butterworth_sos` gives the bilinear-transform Butterworth filter of order `N` as
 second-order sections ``[b₀, b₁, b₂, 1, a₁, a₂]``: with ``K = tan(π f_d / f_s)``, the analog
