@@ -623,7 +623,9 @@ def main(argv: list[str] | None = None) -> int:
     where_to.add_argument("--workers", type=int, help="run on a local Dask cluster of this many processes")
     where_to.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask scheduler (tcp://host:8786)")
     batch.add_argument(
-        "--plots", action="store_true", help="each trial's plots too, as analyze draws them (triple the time)"
+        "--plots",
+        action="store_true",
+        help="each trial's plots too, as analyze draws them (three to four times the time)",
     )
     batch.add_argument("--no-progress", action="store_true", help="no progress bar")
     batch.add_argument("--program-cache", metavar="DIR|off", help="as for analyze")

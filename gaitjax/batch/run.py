@@ -3,8 +3,8 @@ the other in this process or spread over the workers of a Dask cluster, then the
 tables and plots.
 
 Each trial's outputs go to ``OUT/<subject>/<trial>/`` as ``gaitjax analyze`` writes them
-(every table and ``summary.json``; its plots only with ``plots=True``, which triple a trial's
-time): into a temporary folder first, renamed when whole, so a folder that exists is complete,
+(every table and ``summary.json``; its plots only with ``plots=True``, which cost three to four
+times a trial's analysis): into a temporary folder first, renamed when whole, so a folder that exists is complete,
 and a rerun skips it while its inputs are those its ``status.json`` records (`input_digest`:
 the files' contents, the subject, the options, gaitjax's version; and its plots, when they are
 asked for). A trial that fails is recorded with its error (in ``OUT/cohort/summary.csv``) and
