@@ -188,6 +188,20 @@ def test_a_good_manifest_lists_every_trial_with_absolute_paths(study):
     assert manifest.trials[2].marker_map is None and manifest.trials[2].static is None
 
 
+@pytest.mark.slow
+def test_a_manifests_ends_filter_its_trial(sequential, study, tmp_path):
+    """``ends = "curvature"`` in a trial's table reaches its analysis: summary.json records it,
+    and the moments differ from the default run's at the trial's ends, hardly inside it."""
+    (study / "ends.toml").write_text(MANIFEST.split("[subjects.S01.trials.noisy]")[0] + 'ends = "curvature"\n')
+    spec = batch.load_manifest(study / "ends.toml").trials[0]
+    assert spec.ends == "curvature"
+    assert batch.analyze_spec(spec, str(tmp_path))["status"] == "ok"
+    folder = tmp_path / "S01" / "walk1"
+    assert json.loads((folder / "summary.json").read_text())["cutoff_choice"]["ends"] == "curvature"
+    change = np.abs(_moments(folder) - _moments(sequential.out / "S01" / "walk1"))[:, 1:]  # time column left out
+    assert change[:3].max() > 10 * change[20:-20].max(), (change[:3].max(), change[20:-20].max())
+
+
 def _moments(folder: Path) -> np.ndarray:
     with open(folder / "moments.csv", newline="") as fh:
         return np.array(list(csv.reader(fh))[1:], dtype=float)
