@@ -17,7 +17,8 @@ strike and push-off, the hip's in the first and last frames) is larger than the 
 the knee and ankle. Where that bias is under half the band's half-width (39–45 of the 61
 frames) the truth is covered in 84 / 87 / 84 % of frames. The cut-off's own spread (its
 default 20 %) carries the band toward the truth: 79 / 78 / 68 % of frames; the impact's few
-frames stay outside any band of cut-offs near 11 Hz.
+frames stay outside any band of cut-offs near 11 Hz. Filtered with the curvature continued at
+the trial's ends: 78 / 77 / 60 % without the cut-off's spread, 83 / 81 / 69 % with it.
 """
 
 import csv
@@ -157,6 +158,31 @@ def test_band_and_the_truth(isb, seeds):
     assert np.all(near >= 0.80), near
     rms_bias = np.sqrt(np.mean(bias**2, axis=0))
     assert np.all(rms_bias[1:] > np.sqrt(np.mean(sd**2, axis=(0, 1)))[1:]), rms_bias  # knee, ankle: bias > noise
+
+
+@pytest.mark.slow
+def test_curvature_ends_cover_more_of_the_truth(isb, seeds):
+    """The same twenty trials filtered with ``ends="curvature"`` (docs/method.md §8): the hip's
+    and knee's first and last frames lose the odd extension's bias, and the band covers the
+    truth in 78 / 77 / 60 % of frames (73 / 72 / 60 % with the odd extension), 83 / 81 / 69 %
+    with the cut-off's spread (79 / 78 / 68 %): the ankle's bias is at impact, inside the trial."""
+    data, t, ft, _ = isb
+    truth = data.moments[::100]
+    _, _, q05, q95, c05, c95 = seeds
+    odd = [((lo <= truth) & (truth <= hi)).mean(axis=(0, 1)) for lo, hi in ((q05, q95), (c05, c95))]
+    inside, with_cutoff = [], []
+    for seed in range(SEEDS):
+        points, forces, segments = _perturbed(data, 100 + seed)
+        result = analyze_sagittal(points, t, forces, ft, segments=segments, cutoff=CUTOFF, ends="curvature")
+        for noise, out in ((NOISE, inside), (WITH_CUTOFF, with_cutoff)):
+            u = monte_carlo(result, noise, samples=SAMPLES, seed=seed, contributions=False)
+            k = [u.names.index(j) for j in JOINTS]
+            out.append((u.q05[:, k] <= truth) & (truth <= u.q95[:, k]))
+    curvature = [np.mean(inside, axis=(0, 1)), np.mean(with_cutoff, axis=(0, 1))]
+    print("truth covered, odd / curvature ends", odd, curvature)
+    for before, after in zip(odd, curvature, strict=True):
+        assert np.all(after[:2] >= before[:2] + 0.02), (before, after)  # hip, knee: measured + 0.03 to + 0.05
+        assert after[2] >= before[2] - 0.01, (before, after)
 
 
 def test_centre_of_pressure_alone_is_exact(isb):
