@@ -195,9 +195,9 @@ def test_cli_analyze_writes_everything(tmp_path):
 
 
 def test_cli_ends_are_the_filters_and_change_only_the_trials_ends(tmp_path, capsys):
-    """``--ends curvature`` is printed, recorded in summary.json and filters the trial as the
-    library does: the moments agree with the odd extension's inside the trial and differ at its
-    ends."""
+    """``--ends`` reaches the command line's run: the curvature ends are printed and recorded in
+    summary.json, and the moments agree with the odd extension's inside the trial and differ at
+    its ends (their error against the truth: the test above)."""
     moments = {}
     for pad in ("odd", "curvature"):
         out = tmp_path / pad

@@ -4,12 +4,13 @@ tables and plots.
 
 Each trial's outputs go to ``OUT/<subject>/<trial>/`` as ``gaitjax analyze`` writes them
 (every table and ``summary.json``; its plots only with ``plots=True``, which cost three to four
-times a trial's analysis): into a temporary folder first, renamed when whole, so a folder that exists is complete,
-and a rerun skips it while its inputs are those its ``status.json`` records (`input_digest`:
-the files' contents, the subject, the options, gaitjax's version; and its plots, when they are
-asked for). A trial that fails is recorded with its error (in ``OUT/cohort/summary.csv``) and
-the others go on. On Dask every worker is a process that loads or compiles each program once
-and reuses it for all the trials it gets (the on-disk program cache is shared); a trial whose
+times a trial's analysis): into a temporary folder first, renamed when whole, so a folder that
+exists is complete, and a rerun skips it while its inputs are those its ``status.json``
+records (`input_digest`: the files' contents, the subject, the options, gaitjax's version; and
+its plots, when they are asked for). A trial that fails is recorded with its error (in
+``OUT/cohort/summary.csv``) and the others go on. On Dask every worker is a process that loads
+or compiles each program once and reuses it for all the trials it gets (the on-disk program
+cache is shared); a trial whose
 worker dies is retried once on another (`local_client` sets the scheduler's
 ``distributed.scheduler.allowed-failures`` to 1; set it so on a scheduler of your own), and a
 trial lost twice is recorded as failed. A subject with a manifest ``fit`` is one task: its

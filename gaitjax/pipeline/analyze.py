@@ -92,6 +92,7 @@ def analyze_trial(
     **Returns:** a `Result` for the model's sides, in the model's lab axes: y up, x the
     horizontal file axis the feet point along (`facing_axis`), z to the right.
     """
+    check_ends(ends)
     if cutoff == "dynamic":
         if len(subject_model(model).sides(side)) != 2:
             raise FilterError(
@@ -105,7 +106,6 @@ def analyze_trial(
             return analyze_trial(trial, plates, **options, cutoff=fc, same_cutoff=same, progress=progress)
 
         return dynamic_cutoff(run, trial.rate, progress)
-    check_ends(ends)
     describe = subject_model(model)
     check_times(trial.t, len(trial.t), name=f"{trial.source}: the time column")
     refuse_reversed_plates(plates)

@@ -271,7 +271,7 @@ def _plan(shape, axis, fs, fc, order, corrected, pad, padlen):
     _check_cutoff(fs, fc)
     fd = design_cutoff(fs, fc, order=order) if corrected else fc
     n = shape[axis]
-    needed = max(min_samples(order), 3 if pad == "curvature" else 0)
+    needed = min_samples(order)  # ≥ 10: the curvature ends' three end samples included
     if padlen is not None and pad is not None:
         needed = max(needed, padlen + 1)
     if n < needed:
