@@ -10,10 +10,9 @@ records (`input_digest`: the files' contents, the subject, the options, gaitjax'
 its plots, when they are asked for). A trial that fails is recorded with its error (in
 ``OUT/cohort/summary.csv``) and the others go on. On Dask every worker is a process that loads
 or compiles each program once and reuses it for all the trials it gets (the on-disk program
-cache is shared); a trial whose
-worker dies is retried once on another (`local_client` sets the scheduler's
-``distributed.scheduler.allowed-failures`` to 1; set it so on a scheduler of your own), and a
-trial lost twice is recorded as failed. A subject with a manifest ``fit`` is one task: its
+cache is shared); a trial whose worker dies is retried once on another (`local_client` sets the
+scheduler's ``distributed.scheduler.allowed-failures`` to 1; set it so on a scheduler of your
+own), and a trial lost twice is recorded as failed. A subject with a manifest ``fit`` is one task: its
 trials analysed, then fitted together (`analyze_subject`), complete only as a whole.
 """
 
