@@ -75,8 +75,10 @@ def pendulum_trial():
 
 @pytest.fixture(scope="module")
 def kinematic_problem(pendulum_trial):
-    tree, trial, inertia = pendulum_trial
-    return fitting.fit_problem(tree.model, [trial], inertia=inertia, free=KINEMATIC, weights=NO_DYNAMICS)
+    """Every kinematic kind, no dynamics: the problem of notebook 03's first section, so that the
+    two share their compiled programs."""
+    tree, trial, _ = pendulum_trial
+    return fitting.fit_problem(tree.model, [trial], free=KINEMATIC, weights=NO_DYNAMICS)
 
 
 @pytest.fixture(scope="module")

@@ -18,7 +18,8 @@ blocks summed):
 - for the `driver_spline` coefficients, which reach a frame through that frame's ``θ, θ̇, θ̈``
   alone: a forward tangent per driver value moved at *every* frame gives every frame's own
   column of the point rows, and a reverse sweep per residual component (force and moment,
-  summed over frames) every frame's row of the dynamic terms; the chain rule through the four
+  summed over frames; the same linearization transposed, not a second pass through the
+  pipeline) every frame's row of the dynamic terms; the chain rule through the four
   cubic B-splines nonzero at a frame gives the coefficients' columns.
 
 ``JᵣᵀJᵣ`` is assembled frame by frame: banded in each trial's coefficients (bandwidth
@@ -89,8 +90,9 @@ def _normal_equations(problem: FitProblem, params: Parameters):
             return tuple(jnp.broadcast_to(position * (jnp.arange(n_dof) == d), (T, 3, n_dof)) for T in frames)
 
         L_track = jax.vmap(lambda d: linear(zero_p, along(d))[0])(jnp.arange(n_dof))  # per trial (n, T, 3P)
-        # dynamics rows: reverse, one cotangent per residual component at every frame
-        _, pull = jax.vjp(lambda u: rows(whole, u)[1], local0)
+        # dynamics rows: reverse, one cotangent per residual component at every frame, by
+        # transposing the linearization (a VJP would trace and linearize the pipeline again)
+        pull = jax.linear_transpose(lambda u: linear(zero_p, u)[1], local0)
         L_dyn = jax.vmap(lambda e: pull([jnp.broadcast_to(e, (T, 6)) for T in frames])[0])(jnp.eye(6))
         scales = problem.scales.driver_spline
         for trial, Lt, Ld, j, a, s in zip(problem.trials, L_track, L_dyn, Jg, r, scales, strict=True):
