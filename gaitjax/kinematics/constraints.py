@@ -56,10 +56,21 @@ def _angle_sc(axis, v, w):
     return s, c
 
 
+@jax.custom_jvp
 def _wrapped(s, c, theta):
-    """``φ − θ`` wrapped to ``(−π, π]``, for ``φ = atan2(s, c)``: smooth at every ``φ``."""
+    """``φ − θ`` wrapped to ``(−π, π]``, for ``φ = atan2(s, c)``: smooth at every ``φ``. Its
+    tangent is that of ``φ − θ``, ``(c ṡ − s ċ)/(s² + c²) − θ̇``, stated (`jax.custom_jvp`) rather
+    than autodiff's chain through the rotation by ``−θ`` and ``atan2``: ``ν``, ``γ`` and the
+    fits' derivatives differentiate it again, and each order would multiply the longer form."""
     ct, st = jnp.cos(theta), jnp.sin(theta)
     return jnp.arctan2(s * ct - c * st, c * ct + s * st)
+
+
+@_wrapped.defjvp
+def _wrapped_jvp(primals, tangents):
+    s, c, theta = primals
+    ds, dc, dtheta = tangents
+    return _wrapped(s, c, theta), (c * ds - s * dc) / (s**2 + c**2) - dtheta
 
 
 def _angle_row(x, theta):
