@@ -7,11 +7,12 @@ import tempfile
 from pathlib import Path
 
 # The suite's programs compile with LLVM's optimizations off, as do the processes it starts (they
-# inherit the variable): three to four times faster to compile (a fitting gradient of the double
-# pendulum 39 → 10 s; the walking example's first run 59 → 19 s on a 2-core AMD EPYC,
-# 2026-12-24), and the suite is mostly compiling. The answers do not depend on it: the walking
-# example's tables agree to their last printed digit, and a test compares the core stages
-# compiled both ways (test_programs.py). Flags CI sets itself are kept.
+# inherit the variable): the cold suite is mostly compiling, and took 13 min 38 s so against
+# 16 min 53 s optimized (2026-12-25, a 2-core AMD EPYC; the tests that run most, the Monte Carlo
+# bands and the walking fits, are two to four times slower so, the ones that compile most 1.3–2×
+# faster). The answers do not depend on it: the walking example's tables agree to their last
+# printed digit, and a test compares the core stages compiled both ways (test_programs.py).
+# Flags CI sets itself are kept.
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
 
@@ -26,7 +27,15 @@ from gaitjax.testing.models import double_pendulum, humanoid, smooth_motion  # n
 
 
 def pytest_configure(config):
-    """One JAX compilation cache for the session and the processes it starts (notebook kernels,
+    """The suite's own program cache, ``cache_dir()/test-suite``, bounded at 2 GB: its programs,
+    compiled as above, never serve a user's run, and at LLVM's O0 they are large (469 MB for
+    the whole suite, 2026-12-25), so in the user's cache (500 MB by default) they would push out
+    the user's programs and each other, and every later run would compile the evicted ones
+    again (the fast tier after an edit to gaitjax/io took 4 min 24 s so, 2 min 42 s with
+    nothing evicted). ``GAITJAX_CACHE_DIR`` and ``GAITJAX_CACHE_MAX_MB`` given by the caller
+    are kept.
+
+    One JAX compilation cache for the session and the processes it starts (notebook kernels,
     the command line, Dask workers, pytest-xdist's workers), kept beside gaitjax's programs (in
     ``cache_dir()/xla``, so that the next run of the suite starts warm; a temporary one when the
     program cache is off): a program compiled once — the fitting objectives' gradients, say,
@@ -35,6 +44,10 @@ def pytest_configure(config):
     not only those over JAX's default second: the tests' many small programs (their fixtures'
     jitted motions, the finite-difference residuals) cost the fast tier 3 min 18 s after an
     edit to gaitjax/io compiled again, 2 min 32 s loaded (2026-12-23, a 2-core AMD EPYC)."""
+    root = programs.cache_dir()
+    if root is not None and "GAITJAX_CACHE_DIR" not in os.environ:
+        os.environ["GAITJAX_CACHE_DIR"] = str(root / "test-suite")
+    os.environ.setdefault("GAITJAX_CACHE_MAX_MB", "2000")
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     jax.config.update(
         "jax_persistent_cache_min_compile_time_secs", float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"])
