@@ -8,11 +8,12 @@ from pathlib import Path
 
 # The suite's programs compile with LLVM's optimizations off, as do the processes it starts (they
 # inherit the variable): the cold suite is mostly compiling, and took 13 min 38 s so against
-# 16 min 53 s optimized (2026-12-25, a 2-core AMD EPYC; the tests that run most, the Monte Carlo
-# bands and the walking fits, are two to four times slower so, the ones that compile most 1.3–2×
-# faster). The answers do not depend on it: the walking example's tables agree to their last
-# printed digit, and a test compares the core stages compiled both ways (test_programs.py).
-# Flags CI sets itself are kept.
+# 16 min 53 s optimized (2026-12-25, a 2-core AMD EPYC, two runs half an hour apart; the tests
+# that compile most are 1.3–2× faster so, those that run most, the Monte Carlo bands and the
+# walking fits, two to four times slower, and the warm fast tier took 2 min 02 s optimized).
+# The answers do not depend on it: the walking example's tables agree to their last printed
+# digit, and a test compares the core stages compiled both ways (test_programs.py). Flags CI
+# sets itself are kept.
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
 
@@ -28,11 +29,11 @@ from gaitjax.testing.models import double_pendulum, humanoid, smooth_motion  # n
 
 def pytest_configure(config):
     """The suite's own program cache, ``cache_dir()/test-suite``, bounded at 2 GB: its programs,
-    compiled as above, never serve a user's run, and at LLVM's O0 they are large (469 MB for
-    the whole suite, 2026-12-25), so in the user's cache (500 MB by default) they would push out
-    the user's programs and each other, and every later run would compile the evicted ones
-    again (the fast tier after an edit to gaitjax/io took 4 min 24 s so, 2 min 42 s with
-    nothing evicted). ``GAITJAX_CACHE_DIR`` and ``GAITJAX_CACHE_MAX_MB`` given by the caller
+    compiled as above, never serve a user's run, and at LLVM's O0 they are large (356 MB after
+    one cold run, 469 MB after a few more, 2026-12-25), so in the user's cache (500 MB by
+    default) they would push out the user's programs and each other, and a later run would
+    compile the evicted ones again (the fast tier after an edit to gaitjax/io took 4 min 24 s
+    in such a cache). ``GAITJAX_CACHE_DIR`` and ``GAITJAX_CACHE_MAX_MB`` given by the caller
     are kept.
 
     One JAX compilation cache for the session and the processes it starts (notebook kernels,
