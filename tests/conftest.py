@@ -10,7 +10,8 @@ from pathlib import Path
 # inherit the variable): the cold suite is mostly compiling, and took 13 min 38 s so against
 # 16 min 53 s optimized (2026-12-25, a 2-core AMD EPYC, two runs half an hour apart; the tests
 # that compile most are 1.3–2× faster so, those that run most, the Monte Carlo bands and the
-# walking fits, two to four times slower, and the warm fast tier took 2 min 02 s optimized).
+# walking fits, two to four times slower; the fast tier after an edit, back to back: 3 min 07 s
+# so, 2 min 30 s and 2 min 55 s optimized).
 # The answers do not depend on it: the walking example's tables agree to their last printed
 # digit, and a test compares the core stages compiled both ways (test_programs.py). Flags CI
 # sets itself are kept.
