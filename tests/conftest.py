@@ -46,9 +46,8 @@ def pytest_configure(config):
     not only those over JAX's default second: the tests' many small programs (their fixtures'
     jitted motions, the finite-difference residuals) cost the fast tier 3 min 18 s after an
     edit to gaitjax/io compiled again, 2 min 32 s loaded (2026-12-23, a 2-core AMD EPYC)."""
-    root = programs.cache_dir()
-    if root is not None and "GAITJAX_CACHE_DIR" not in os.environ:
-        os.environ["GAITJAX_CACHE_DIR"] = str(root / "test-suite")
+    if "GAITJAX_CACHE_DIR" not in os.environ and programs.cache_dir() is not None:
+        os.environ["GAITJAX_CACHE_DIR"] = str(programs.cache_dir() / "test-suite")
     os.environ.setdefault("GAITJAX_CACHE_MAX_MB", "2000")
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     jax.config.update(
