@@ -8,17 +8,18 @@ mass by 5 % (total held) and its centre of mass by N(0, 1 cm) in the table the t
 analysed with. Each trial's own Monte Carlo (40 samples through the run's programs) gives its
 band.
 
-Measured (20 trials × 61 frames): the 90 % band of these sources covers the pipeline's
-noise-free answer in 86 / 88 / 85 % of frames at the hip, knee and ankle (Gaussian band of the
-same SD: 90 / 90 / 89 %), and the Monte Carlo SD (RMS 5.6 / 2.3 / 1.7 N·m) is within 4 % of the
-spread of the twenty trials' moments. The true moment is covered less (73 / 72 / 60 %): at
-11.4 Hz the filter's own bias (RMS 6.8 / 2.9 / 5.1 N·m from the truth, the ankle's at heel
-strike and push-off, the hip's in the first and last frames) is larger than the noise's SD at
-the knee and ankle. Where that bias is under half the band's half-width (39–45 of the 61
-frames) the truth is covered in 84 / 87 / 84 % of frames. The cut-off's own spread (its
-default 20 %) carries the band toward the truth: 79 / 78 / 68 % of frames; the impact's few
-frames stay outside any band of cut-offs near 11 Hz. Filtered with the curvature continued at
-the trial's ends: 78 / 77 / 60 % without the cut-off's spread, 83 / 81 / 69 % with it.
+Measured (20 trials × 61 frames): the 90 % band of these sources (the samples' order statistics
+at p (N + 1), a 90 % band for a new draw) covers the pipeline's noise-free answer in 90 / 91 /
+89 % of frames at the hip, knee and ankle (Gaussian band of the same SD: 90 / 90 / 89 %), and the
+Monte Carlo SD (RMS 5.6 / 2.3 / 1.7 N·m) is within 4 % of the spread of the twenty trials'
+moments. The true moment is covered less (78 / 76 / 65 %): at 11.4 Hz the filter's own bias
+(RMS 6.8 / 2.9 / 5.1 N·m from the truth, the ankle's at heel strike and push-off, the hip's in
+the first and last frames) is larger than the noise's SD at the knee and ankle. Where that bias
+is under half the band's half-width (39–45 of the 61 frames) the truth is covered in 88 / 90 /
+89 % of frames. The cut-off's own spread (its default 20 %) carries the band toward the truth:
+84 / 83 / 73 % of frames; the impact's few frames stay outside any band of cut-offs near 11 Hz.
+Filtered with the curvature continued at the trial's ends: 82 / 81 / 65 % without the cut-off's
+spread, 87 / 85 / 74 % with it.
 """
 
 import csv
@@ -130,7 +131,7 @@ def test_band_covers_the_noise_free_answer(isb, seeds):
     covered = ((q05 <= ref) & (ref <= q95)).mean(axis=(0, 1))
     gaussian = (np.abs(nominal - ref) <= Z90 * sd).mean(axis=(0, 1))
     print("covered", covered, "gaussian", gaussian)
-    assert np.all((0.84 <= covered) & (covered <= 0.95)), covered  # 40-sample quantiles: a little narrow
+    assert np.all((0.87 <= covered) & (covered <= 0.93)), covered  # measured 0.89–0.91
     assert np.all((0.85 <= gaussian) & (gaussian <= 0.95)), gaussian
     # The Monte Carlo SD against the spread of the trials' answers (20 trials: ±16 % at 1σ per frame; ±4 % averaged).
     spread = np.sqrt(np.mean((nominal - nominal.mean(axis=0)) ** 2 * SEEDS / (SEEDS - 1), axis=(0, 1)))
@@ -155,7 +156,7 @@ def test_band_and_the_truth(isb, seeds):
     near = np.array([((q05 <= truth) & (truth <= q95))[:, small[:, j], j].mean() for j in range(3)])
     print("truth covered", covered, "where the bias is small", near, "frames", small.sum(axis=0))
     assert np.all(covered < 0.80), covered  # the band is the noise's, not the filter's
-    assert np.all(near >= 0.80), near
+    assert np.all(near >= 0.85), near  # measured 0.88–0.90
     rms_bias = np.sqrt(np.mean(bias**2, axis=0))
     assert np.all(rms_bias[1:] > np.sqrt(np.mean(sd**2, axis=(0, 1)))[1:]), rms_bias  # knee, ankle: bias > noise
 
@@ -164,8 +165,8 @@ def test_band_and_the_truth(isb, seeds):
 def test_curvature_ends_cover_more_of_the_truth(isb, seeds):
     """The same twenty trials filtered with ``ends="curvature"`` (docs/method.md §8): the hip's
     and knee's first and last frames lose the odd extension's bias, and the band covers the
-    truth in 78 / 77 / 60 % of frames (73 / 72 / 60 % with the odd extension), 83 / 81 / 69 %
-    with the cut-off's spread (79 / 78 / 68 %): the ankle's bias is at impact, inside the trial."""
+    truth in 82 / 81 / 65 % of frames (78 / 76 / 65 % with the odd extension), 87 / 85 / 74 %
+    with the cut-off's spread (84 / 83 / 73 %): the ankle's bias is at impact, inside the trial."""
     data, t, ft, _ = isb
     truth = data.moments[::100]
     _, _, q05, q95, c05, c95 = seeds
@@ -181,7 +182,7 @@ def test_curvature_ends_cover_more_of_the_truth(isb, seeds):
     curvature = [np.mean(inside, axis=(0, 1)), np.mean(with_cutoff, axis=(0, 1))]
     print("truth covered, odd / curvature ends", odd, curvature)
     for before, after in zip(odd, curvature, strict=True):
-        assert np.all(after[:2] >= before[:2] + 0.02), (before, after)  # hip, knee: measured + 0.03 to + 0.05
+        assert np.all(after[:2] >= before[:2] + 0.02), (before, after)  # hip, knee: measured + 0.02 to + 0.05
         assert after[2] >= before[2] - 0.01, (before, after)
 
 

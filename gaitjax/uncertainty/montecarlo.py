@@ -205,7 +205,8 @@ def monte_carlo(
     alone, for its share (a source's SD alone; they add in variance where the response is
     near-linear).
 
-    **Returns:** an `Uncertainty` with the SD and the 5 / 95 % quantiles of the samples.
+    **Returns:** an `Uncertainty` with the SD and the 5 / 95 % quantiles of the samples (at the
+    order statistics ``p (N + 1)``: a 90 % band for a new draw, whatever N).
     """
     noise = noise or NoiseModel()
     rng = np.random.default_rng(seed)
@@ -217,7 +218,9 @@ def monte_carlo(
         for s in SOURCES:
             alone = noise.only(s)
             share[s] = np.sqrt(np.mean(np.var(propagate(result, draw(result, alone, samples, rng))[1], axis=0), axis=0))
-    q05, q95 = np.quantile(x, [0.05, 0.95], axis=0)
+    # The order statistics at p (N + 1): a new draw falls between them with probability 0.90
+    # (NumPy's default, at 1 + p (N − 1), covers 0.856 of draws at N = 40, 0.882 at N = 100).
+    q05, q95 = np.quantile(x, [0.05, 0.95], axis=0, method="weibull")
     stats = {
         "samples": samples,
         "seconds": time.perf_counter() - start,
