@@ -371,13 +371,20 @@ def _analyze(args: argparse.Namespace) -> int:
             b, a = (", ".join(f"{x:.0f}" for x in d[key]) for d in (before, after))
             print(f"peak base residual {what} (x, y, z) before / after fitting{where}: {b} / {a} {unit}")
         if fit.changes:
-            m, change = fit.changes["marker_rmse_mm"], fit.changes["driver_rms_change"]["per_driver"]
-            angles = [
-                v for d, v in zip(result.model.topology.drivers, change.values(), strict=True) if d.kind != "position"
-            ]
+            m = fit.changes["marker_rmse_mm"]
+            angles = [d.name for d in result.model.topology.drivers if d.kind != "position"]
+
+            def largest(key) -> tuple[str, float]:
+                per_driver = fit.changes[key]["per_driver"]
+                return max(((n, per_driver[n]) for n in angles), key=lambda item: item[1])
+
+            (angle, da), (accelerated, dd), (loaded, dm) = map(
+                largest, ("driver_rms_change", "driver_acceleration_rms_change", "moment_rms_change")
+            )
             print(
-                f"marker RMSE {m['before']:.1f} → {m['after']:.1f} mm; largest RMS joint-angle change "
-                f"{max(angles):.2f}°"
+                f"marker RMSE {m['before']:.1f} → {m['after']:.1f} mm; largest RMS joint-angle change {da:.2f}° "
+                f"({angle}), of angular acceleration {dd:.0f}°/s² ({accelerated}), of joint moment {dm:.1f} N·m "
+                f"({loaded}): compare moments_fitted.csv with moments_consistent.csv"
             )
     _print_warnings(result)
     if result.status == "flagged":

@@ -69,7 +69,8 @@ def test_dynamics_pass_lowers_the_measured_residuals_and_keeps_the_unfitted_tabl
     10 N peak and 5 N RMS on every axis and the moments within 15 N·m peak and 6 N·m RMS (OpenSim's
     residual reduction on this trial: 4.6 / 19.7 / 3.8 N and 18.5 / 7.7 / 15.0 N·m peak), the
     markers are followed as well as before (+5 mm at most), no joint angle moves by more than 1°
-    RMS, the unfitted tables are written unchanged and the fitted ones beside them."""
+    RMS, the unfitted tables are written unchanged and the fitted ones beside them, with each
+    driver's moment change between the two reported."""
     out = tmp_path / "pass"
     assert main(["analyze", "--example", "walking", "--fit", "--out", str(out)]) == 0
     fit = json.loads((out / "fit.json").read_text())
@@ -87,6 +88,10 @@ def test_dynamics_pass_lowers_the_measured_residuals_and_keeps_the_unfitted_tabl
     names, fitted = _header(out / "moments_fitted.csv")
     _, unfitted = _header(out / "moments_consistent.csv")
     assert names[0] == "time" and fitted.shape == unfitted.shape and not np.allclose(fitted, unfitted)
+    # each driver's reported moment change is that of the two tables the user compares
+    moved = fit["moment_rms_change"]["per_driver"]
+    rms = np.sqrt(np.mean((fitted - unfitted) ** 2, axis=0))
+    np.testing.assert_allclose([moved[n] for n in names[1 : 1 + len(moved)]], rms[1 : 1 + len(moved)], rtol=1e-6)
     assert (out / "kinematics_fitted.csv").is_file() and (out / "fit.png").is_file()
     # the fitted masses carried to another analysis of the subject by --segments
     model = whole_body(1.80, 72.6, segments_toml=out / "fit_segments.toml")

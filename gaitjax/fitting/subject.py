@@ -73,7 +73,9 @@ class SubjectFit:
     `gaitjax.pipeline.result.residual_summary` of the base residuals (the dynamics pass: of the
     ``consistent`` variant and of the ``fitted`` one, on the frames whose loads are measured;
     masses and centres of mass alone: the ``mass_orthogonal`` variant over the trial); `changes`
-    plain numbers of what moved (marker RMSE, per-driver RMS change, centres of mass) and
+    plain numbers of what moved (marker RMSE; per driver the RMS of the correction, of its
+    acceleration and of the change of the driver's moment, fitted against consistent; centres
+    of mass) and
     `frames` `(T,)` the frames the residual terms weighed; both empty without driver corrections."""
 
     report: object
@@ -289,12 +291,18 @@ def _pass_result(result: Result, problem, report, inertia, loads, masses, index:
     whole = {"before": residual_summary(dyn["consistent"]), "after": residual_summary(dyn["fitted"])}
     residuals |= {"whole_trial": whole}
     trial = problem.trials[index]
-    correction = np.asarray(trial.basis)[0] @ np.asarray(report.params.driver_spline[index])
-    rms = np.sqrt(np.mean(correction**2, axis=0))
-    change = {
-        d.name: float(1e3 * v) if d.kind == "position" else float(np.degrees(v))
-        for d, v in zip(topo.drivers, rms, strict=True)
-    }
+    basis, coefficients = np.asarray(trial.basis), np.asarray(report.params.driver_spline[index])
+
+    def per_driver(x, angle=1.0, position=1.0) -> dict:
+        """RMS over the frames of `x` `(T, n_dof)`, per driver, the angles' times `angle`, the
+        base positions' times `position`."""
+        rms = np.sqrt(np.mean(np.square(x), axis=0))
+        scale = [position if d.kind == "position" else angle for d in topo.drivers]
+        return {d.name: float(s * v) for d, s, v in zip(topo.drivers, scale, rms, strict=True)}
+
+    change = per_driver(basis[0] @ coefficients, np.degrees(1.0), 1e3)  # the correction δθ = B c
+    acceleration = per_driver(basis[2] @ coefficients, np.degrees(1.0))  # its δθ̈ = B̈ c
+    moment = per_driver(np.asarray(dyn["fitted"].moment) - np.asarray(dyn["consistent"].moment))
 
     def marker_rmse(out) -> float:
         return float(1e3 * np.sqrt(np.mean(np.sum(np.asarray(out["point_error"]) ** 2, axis=-1))))
@@ -303,6 +311,8 @@ def _pass_result(result: Result, problem, report, inertia, loads, masses, index:
     changes = {
         "marker_rmse_mm": {"before": marker_rmse(before), "after": marker_rmse(after)},
         "driver_rms_change": {"unit": "deg; mm for base positions", "per_driver": change},
+        "driver_acceleration_rms_change": {"unit": "deg/s²; m/s² for base positions", "per_driver": acceleration},
+        "moment_rms_change": {"unit": "N·m; N for base positions", "per_driver": moment},
         "total_mass_kg": {"table": float(np.sum(result.inertia.mass)), "fitted": float(np.sum(inertia.mass))},
         "com_change_mm": {b.name: com[i] for i, b in enumerate(topo.bodies) if np.any(com[i] != 0)},
     }
