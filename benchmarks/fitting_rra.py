@@ -9,9 +9,13 @@ with its actuators, tasks and control constraints, the trial's ``.trc``, ``_grf.
 its setup) and RRA runs there in a child process with OpenSim's Python package. RRA's
 figures: the residual actuators ``FX … MZ`` of ``*_Actuation_force.sto`` (N, N·m; OpenSim's
 axes: x forward, y up, z right), the joint angles' RMS change from IK (``*_Kinematics_q.sto``
-against the IK file). gaitjax's: `fit_subject` with ``free=("mass", "com", "driver_spline")``
+against the IK file), and its joint actuators' RMS difference from OpenSim's inverse dynamics
+on the IK motion (``subject01_Setup_InverseDynamics.xml``) over the window: how far residual
+reduction moves each joint moment. gaitjax's: `fit_subject` with ``free=("mass", "com", "driver_spline")``
 (the first fit compiles; the median of the later ones is the warm time), base residuals of
-the ``fitted`` variant (lab axes: x forward, y up, z right). BLAS single-threaded.
+the ``fitted`` variant (lab axes: x forward, y up, z right), and its moments' RMS change from
+the ``consistent`` variant over the window, by OpenSim's coordinate names (`COORDINATES`).
+BLAS single-threaded.
 """
 
 from __future__ import annotations
@@ -40,8 +44,23 @@ import json, sys, time
 import opensim as osim
 t0 = time.perf_counter()
 osim.RRATool(sys.argv[1]).run()
-print(json.dumps({"wall_s": time.perf_counter() - t0}))
+wall = time.perf_counter() - t0
+osim.InverseDynamicsTool(sys.argv[2]).run()
+print(json.dumps({"wall_s": wall}))
 """
+
+#: gaitjax's driver of each OpenSim Gait2354 coordinate whose joint moment both report.
+COORDINATES = {
+    f"{joint}_{side}": ours.replace("#", side)
+    for side in "rl"
+    for joint, ours in (
+        ("hip_flexion", "hip_#_flexion"),
+        ("hip_adduction", "hip_#_adduction"),
+        ("hip_rotation", "hip_#_rotation"),
+        ("knee_angle", "knee_#_flexion"),
+        ("ankle_angle", "ankle_#_dorsiflexion"),
+    )
+} | {"lumbar_extension": "lumbar_flexion", "lumbar_bending": "lumbar_bending", "lumbar_rotation": "lumbar_rotation"}
 
 
 def read_sto(path: Path) -> tuple[list[str], np.ndarray]:
@@ -60,7 +79,11 @@ def run_rra(anchors: Path) -> dict:
         shutil.copytree(anchors, work)
         setup = work / "subject01_Setup_RRA.xml"
         out = subprocess.run(
-            [sys.executable, "-c", _RRA, setup.name], cwd=work, capture_output=True, text=True, check=True
+            [sys.executable, "-c", _RRA, setup.name, "subject01_Setup_InverseDynamics.xml"],
+            cwd=work,
+            capture_output=True,
+            text=True,
+            check=True,
         )
         wall = json.loads(out.stdout.strip().splitlines()[-1])["wall_s"]
         results = work / "ResultsRRA"
@@ -74,7 +97,17 @@ def run_rra(anchors: Path) -> dict:
             if name in ikn and not name.startswith("pelvis_t"):
                 ref = np.interp(q[:, 0], ik[:, 0], ik[:, ikn.index(name)])
                 change[name] = float(np.sqrt(np.mean((q[:, j] - ref) ** 2)))
-    return {"wall_s": wall, "window": _figures(F, M), "angle_rms_change_deg": change}
+        idn, inverse = read_sto(work / "ResultsInverseDynamics" / "inverse_dynamics.sto")
+        moved = {}
+        for name in COORDINATES:  # RRA's joint actuators against ID's moments on the IK motion
+            ref = np.interp(rows[:, 0], inverse[:, 0], inverse[:, idn.index(f"{name}_moment")])
+            moved[name] = float(np.sqrt(np.mean((rows[:, names.index(name)] - ref) ** 2)))
+    return {
+        "wall_s": wall,
+        "window": _figures(F, M),
+        "angle_rms_change_deg": change,
+        "moment_rms_change_from_id_nm": moved,
+    }
 
 
 def _figures(F, M) -> dict:
@@ -110,6 +143,10 @@ def run_gaitjax(steps: int | None, repeat: int) -> dict:
             F, M = np.asarray(d.base_force)[frames], np.asarray(d.base_moment)[frames]
             out.setdefault(name, {})[when] = _figures(F, M)
     c = sf.changes
+    drivers = [d.name for d in result.model.topology.drivers]
+    moved = np.asarray(fitted.dynamics["fitted"].moment) - np.asarray(fitted.dynamics["consistent"].moment)
+    rms = np.sqrt(np.mean(moved[window] ** 2, axis=0))
+    out["window_moment_rms_change_nm"] = {name: float(rms[drivers.index(ours)]) for name, ours in COORDINATES.items()}
     out |= {
         "marker_rmse_mm": c["marker_rmse_mm"],
         "max_angle_rms_change_deg": max(
