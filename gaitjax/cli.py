@@ -372,14 +372,9 @@ def _analyze(args: argparse.Namespace) -> int:
             print(f"peak base residual {what} (x, y, z) before / after fitting{where}: {b} / {a} {unit}")
         if fit.changes:
             m = fit.changes["marker_rmse_mm"]
-            angles = [d.name for d in result.model.topology.drivers if d.kind != "position"]
-
-            def largest(key) -> tuple[str, float]:
-                per_driver = fit.changes[key]["per_driver"]
-                return max(((n, per_driver[n]) for n in angles), key=lambda item: item[1])
-
-            (angle, da), (accelerated, dd), (loaded, dm) = map(
-                largest, ("driver_rms_change", "driver_acceleration_rms_change", "moment_rms_change")
+            (angle, da), (accelerated, dd), (loaded, dm) = (
+                fit.changes[k]["largest_angle"]
+                for k in ("driver_rms_change", "driver_acceleration_rms_change", "moment_rms_change")
             )
             print(
                 f"marker RMSE {m['before']:.1f} → {m['after']:.1f} mm; largest RMS joint-angle change {da:.2f}° "

@@ -478,6 +478,16 @@ def test_a_fitted_subject_shares_its_segments_over_its_trials(sequential, study,
         after, before = (np.array(residuals[k]["force_peak_n"]) for k in ("after", "before"))
         assert np.all(after <= 19.7) and np.all(after <= 0.15 * before), (trial, after, before)
         assert float(rows[f"S01/{trial}"]["fit_residual_force_peak_n"]) == after.max()
+        for column, key in (
+            ("fit_angle_change_max_deg", "driver_rms_change"),
+            ("fit_moment_change_max_nm", "moment_rms_change"),
+        ):
+            name, value = fits[trial][key]["largest_angle"]
+            assert (
+                float(rows[f"S01/{trial}"][column])
+                == value
+                == max(v for n, v in fits[trial][key]["per_driver"].items() if not n.startswith("pelvis_t"))
+            ), (column, name)
     walk, noisy = (np.loadtxt(tmp_path / "S01" / t / "moments_fitted.csv", delimiter=",", skiprows=1) for t in fits)
     assert np.abs(walk - noisy).max() > 0  # each trial its own corrections
     flagged = rows["S03/bmc"]  # the lower-body model its marker map picks: its plausibility checks flag it

@@ -8,7 +8,9 @@ finished in an earlier run count too):
   docs/method.md §16); with the manifest's ``uncertainty``, each hip, knee and ankle moment
   column's within-trial RMS SD (``uncertainty_sd_<column>``, docs/method.md §17); for a fitted
   subject's trials the fit's status and its residuals after (``fit``,
-  ``fit_residual_force_peak_n``, ``fit_residual_moment_peak_nm``, ``fit_marker_rmse_mm``);
+  ``fit_residual_force_peak_n``, ``fit_residual_moment_peak_nm``, ``fit_marker_rmse_mm``, and the
+  largest RMS change of a joint angle and of a joint moment, ``fit_angle_change_max_deg``,
+  ``fit_moment_change_max_nm``);
 - ``cycles.csv``: every trial's ``cycles.csv`` rows in one long table;
 - ``cycles.png`` (all strides of the cohort) and ``<subject>_cycles.png`` (each subject's):
   mean ± SD per side over the gait cycle.

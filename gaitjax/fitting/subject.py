@@ -74,8 +74,8 @@ class SubjectFit:
     ``consistent`` variant and of the ``fitted`` one, on the frames whose loads are measured;
     masses and centres of mass alone: the ``mass_orthogonal`` variant over the trial); `changes`
     plain numbers of what moved (marker RMSE; per driver the RMS of the correction, of its
-    acceleration and of the change of the driver's moment, fitted against consistent; centres
-    of mass) and
+    acceleration and of the change of the driver's moment, fitted against consistent, each with
+    its largest angle driver; centres of mass) and
     `frames` `(T,)` the frames the residual terms weighed; both empty without driver corrections."""
 
     report: object
@@ -308,11 +308,18 @@ def _pass_result(result: Result, problem, report, inertia, loads, masses, index:
         return float(1e3 * np.sqrt(np.mean(np.sum(np.asarray(out["point_error"]) ** 2, axis=-1))))
 
     com = 1e3 * (np.asarray(inertia.com) - np.asarray(result.inertia.com))
+    angles = [d.name for d in topo.drivers if d.kind != "position"]
+
+    def by_driver(unit: str, values: dict) -> dict:
+        """`values` per driver, and the angle driver of the largest (``largest_angle``)."""
+        largest = max(angles, key=values.__getitem__, default=None)
+        return {"unit": unit, "per_driver": values, "largest_angle": [largest, values.get(largest)]}
+
     changes = {
         "marker_rmse_mm": {"before": marker_rmse(before), "after": marker_rmse(after)},
-        "driver_rms_change": {"unit": "deg; mm for base positions", "per_driver": change},
-        "driver_acceleration_rms_change": {"unit": "deg/s²; m/s² for base positions", "per_driver": acceleration},
-        "moment_rms_change": {"unit": "N·m; N for base positions", "per_driver": moment},
+        "driver_rms_change": by_driver("deg; mm for base positions", change),
+        "driver_acceleration_rms_change": by_driver("deg/s²; m/s² for base positions", acceleration),
+        "moment_rms_change": by_driver("N·m; N for base positions", moment),
         "total_mass_kg": {"table": float(np.sum(result.inertia.mass)), "fitted": float(np.sum(inertia.mass))},
         "com_change_mm": {b.name: com[i] for i, b in enumerate(topo.bodies) if np.any(com[i] != 0)},
     }
