@@ -22,7 +22,7 @@ from gaitjax.dynamics import BodyInertia, Load, inverse_dynamics, make_loads, ma
 from gaitjax.kinematics.constraints import driver_values
 from gaitjax.models.whole_body import SEGMENTS, whole_body
 from gaitjax.signal.filter import butterworth_lowpass
-from gaitjax.signal.spline import fit_spline
+from gaitjax.signal.spline import bspline_basis, fit_spline
 from gaitjax.testing import ExactTree
 from gaitjax.testing.models import double_pendulum, smooth_motion
 
@@ -145,10 +145,31 @@ def pass_problem(pendulum_trial):
 def test_dynamics_pass_gradients_match_finite_differences(pass_problem):
     """B-spline driver corrections through ``q*``, ``q̇``, ``q̈`` and the multipliers, and masses
     through the held total, against central differences."""
-    params = _away(pass_problem, seed=5)
-    _, grad = pass_problem.value_and_grad(params)
-    for kind in pass_problem.free:
-        fd_check(pass_problem, params, grad, kind)
+    problem = replace(pass_problem, weights=replace(pass_problem.weights, acceleration=2.0, acceleration_scale=3.0))
+    params = _away(problem, seed=5)
+    _, grad = problem.value_and_grad(params)
+    for kind in problem.free:
+        fd_check(problem, params, grad, kind)
+
+
+def test_acceleration_term_weighs_the_corrections_accelerations(pass_problem):
+    """The acceleration term is ``w_acc / (T n_dof) Σ (B̈ c)² / σ_a²`` of the corrections' own
+    accelerations (the B-splines' second derivatives, `bspline_basis`, by NumPy), nothing else:
+    zero without corrections, and with a weight of zero the other terms are those of the
+    objective without it."""
+    rng = np.random.default_rng(11)
+    c = 0.05 * rng.standard_normal(pass_problem.reference.driver_spline[0].shape)
+    params = replace(pass_problem.initial, driver_spline=(jnp.asarray(c),))
+    weighted = replace(pass_problem, weights=replace(pass_problem.weights, acceleration=2.0, acceleration_scale=3.0))
+    trial = pass_problem.trials[0]
+    accelerations = bspline_basis(np.asarray(trial.t), trial.knot_spacing)[2] @ c
+    expected = 2.0 / accelerations.size * np.sum(accelerations**2) / 3.0**2
+    _, terms = weighted.terms(params)
+    np.testing.assert_allclose(float(terms["acceleration"]), expected, rtol=1e-12)
+    _, plain = pass_problem.terms(params)
+    assert float(plain["acceleration"]) == 0.0 and float(weighted.terms(pass_problem.initial)[1]["acceleration"]) == 0.0
+    for term in ("tracking", "force", "moment", "prior"):
+        assert float(terms[term]) == float(plain[term]), term
 
 
 def test_smooth_corrections_are_exact_tree_kinematics(pendulum_trial, pass_problem):
@@ -255,7 +276,8 @@ def test_a_trial_with_its_own_calibration_is_evaluated_as_its_own_problem(pendul
 @pytest.mark.parametrize("which", ["pass", "kinematic", "two trials"])
 def test_normal_equations_match_central_differences_of_the_residuals(pendulum_trial, pass_problem, which):
     """``JᵣᵀJᵣ`` and ``Jᵣᵀr`` of `normal_equations` (a forward linearization, one tangent per
-    driver at every frame, reverse sweeps for the dynamics) against the Jacobian of the whole
+    driver at every frame, reverse sweeps for the dynamics, the acceleration rows' own B-spline
+    derivatives) against the Jacobian of the whole
     residual vector by central differences in the scaled units, column by column."""
     tree, trial, inertia = pendulum_trial
     problem = pass_problem
@@ -267,6 +289,7 @@ def test_normal_equations_match_central_differences_of_the_residuals(pendulum_tr
         other = _other_trial(tree, trial, inertia)  # and its own calibration
         trials = (*pass_problem.trials, other)
         problem = fitting.fit_problem(tree.model, trials, inertia=inertia, free=pass_problem.free, hold_mass=True)
+    problem = replace(problem, weights=replace(problem.weights, acceleration=2.0, acceleration_scale=3.0))
     params = _away(problem, seed=6)
     r = _flat_residuals(problem, params)
     z = problem.flat_z(params)

@@ -41,7 +41,16 @@ from jax.flatten_util import ravel_pytree
 
 from ..programs import Program
 from .fit import FitReport, check_start
-from .objective import TERMS, FitProblem, objective_terms, padded, trial_objective_terms, weighted_residuals
+from .objective import (
+    TERMS,
+    FitProblem,
+    acceleration_rows,
+    acceleration_weight,
+    objective_terms,
+    padded,
+    trial_objective_terms,
+    weighted_residuals,
+)
 from .parameters import Bounds, Parameters
 
 __all__ = ["fit_least_squares", "normal_equations"]
@@ -72,13 +81,17 @@ def _normal_equations(problem: FitProblem, params: Parameters):
         return res["tracking"], dyn, worst
 
     (track, dyn, worst), linear = jax.linearize(rows, whole, local0)
-    r = [jnp.concatenate(a, axis=1) for a in zip(track, dyn, strict=True)]
+    accel = acceleration_rows(problem, params)  # linear in the coefficients alone: their rows are known
+    r = [jnp.concatenate(a, axis=1) for a in zip(track, dyn, accel, strict=True)]
     zero_p = jax.tree.map(jnp.zeros_like, whole)
     if whole.kinds:  # one tangent per whole-subject entry
         scale, unravel = ravel_pytree(replace(problem.scales, driver_spline=None))
-        Jg = jax.vmap(lambda v: [jnp.concatenate(a, axis=1) for a in zip(*linear(v, local0)[:2], strict=True)])(
-            jax.vmap(unravel)(jnp.diag(scale))
-        )  # per trial (G, T, R)
+        Jg = jax.vmap(
+            lambda v: [
+                jnp.concatenate((*a, jnp.zeros_like(c)), axis=1)
+                for a, c in zip(zip(*linear(v, local0)[:2], strict=True), accel, strict=True)
+            ]
+        )(jax.vmap(unravel)(jnp.diag(scale)))  # per trial (G, T, R); the acceleration rows do not move
     else:
         Jg = [jnp.zeros((0,) + a.shape) for a in r]
     Ngg = sum(jnp.einsum("gtr,htr->gh", j, j) for j in Jg)
@@ -105,10 +118,12 @@ def _normal_equations(problem: FitProblem, params: Parameters):
             Bw = jnp.take_along_axis(trial.basis, window[None], axis=2)  # (3, T, 4)
             sw = s[window]  # (T, 4, n)
             # the rows' derivatives by the four active coefficients of every driver: (T, 4 n, R)
+            rho = acceleration_weight(problem) * trial.counted
             Lc = jnp.concatenate(
                 [
                     jnp.einsum("tj,dtr,tjd->tjdr", Bw[0], Lt, sw),
                     jnp.einsum("atj,ktad,tjd->tjdk", Bw, Ld, sw),
+                    jnp.einsum("t,tj,tjd,de->tjde", rho, Bw[2], sw, jnp.eye(n_dof)),
                 ],
                 axis=3,
             ).reshape(T, 4 * n_dof, -1)

@@ -14,6 +14,7 @@ with the trials. The objective is
 
     J(p) = w_track · mean |r(q*) + R d − r_meas|² / σ_p²      (points, over frames and points)
          + w_force · mean |F|² / σ_F² + w_moment · mean |M|² / σ_M²   (over frames)
+         + w_acc · mean (B̈ c)² / σ_a²                      (the corrections' accelerations)
          + Σ w_prior,k ((p − p_ref) / s)²                     (over the fitted entries)
 
 with ``R d`` the point offsets (`Parameters.offsets`, zero if not fitted), ``p_ref`` the
@@ -57,6 +58,8 @@ __all__ = [
     "Trial",
     "Weights",
     "FitProblem",
+    "acceleration_rows",
+    "acceleration_weight",
     "make_trial",
     "pad_trial",
     "padded",
@@ -68,7 +71,7 @@ __all__ = [
     "TERMS",
 ]
 
-TERMS = ("tracking", "force", "moment", "prior")
+TERMS = ("tracking", "force", "moment", "acceleration", "prior")
 
 
 # ---------------------------------------------------------------------- inputs
@@ -232,7 +235,11 @@ class Weights:
     drops its term, and zero `force` and `moment` skip the dynamics altogether);
     `point_scale` ``σ_p`` (m); `force_scale` ``σ_F`` (N; ``None``: 5 % of the subject's
     weight) and `moment_scale` ``σ_M`` (N·m; ``None``: ``σ_F × 0.1 m``); `priors` pairs
-    ``(kind, w)`` that replace `prior` for those kinds, e.g. ``(("mass", 0.1),)``.
+    ``(kind, w)`` that replace `prior` for those kinds, e.g. ``(("mass", 0.1),)``;
+    `acceleration` ``w_acc`` and `acceleration_scale` ``σ_a`` (rad/s², m/s² for the base's
+    position): the `driver_spline` corrections' accelerations ``δθ̈ = B̈ c``, over every
+    frame and driver, so that the residuals are not bought with motion that is small in
+    position and large in acceleration.
 
     Every number is data to the compiled programs (a leaf of the pytree): a fit with other
     weights or scales reuses them, and only which scales are given and which kinds have their
@@ -246,6 +253,8 @@ class Weights:
     force_scale: float | None = None
     moment_scale: float | None = None
     priors: tuple[tuple[str, float], ...] = ()
+    acceleration: float = 0.0
+    acceleration_scale: float = 10.0
 
     def prior_of(self, kind: str) -> float:
         """The prior's weight ``w`` on `kind`."""
@@ -255,18 +264,21 @@ class Weights:
 def _flatten_weights(w: Weights):
     scales = tuple(s for s in (w.force_scale, w.moment_scale) if s is not None)
     structure = (w.force_scale is not None, w.moment_scale is not None, tuple(k for k, _ in w.priors))
-    return (w.tracking, w.force, w.moment, w.prior, w.point_scale, *scales, *(v for _, v in w.priors)), structure
+    leaves = (w.tracking, w.force, w.moment, w.prior, w.point_scale, w.acceleration, w.acceleration_scale)
+    return (*leaves, *scales, *(v for _, v in w.priors)), structure
 
 
 def _unflatten_weights(structure, leaves) -> Weights:
     has_force, has_moment, kinds = structure
     leaves = list(leaves)
-    tracking, force, moment, prior, point_scale = leaves[:5]
-    rest = leaves[5:]
+    tracking, force, moment, prior, point_scale, acceleration, acceleration_scale = leaves[:7]
+    rest = leaves[7:]
     force_scale = rest.pop(0) if has_force else None
     moment_scale = rest.pop(0) if has_moment else None
     priors = tuple(zip(kinds, rest, strict=True))
-    return Weights(tracking, force, moment, prior, point_scale, force_scale, moment_scale, priors)
+    return Weights(
+        tracking, force, moment, prior, point_scale, force_scale, moment_scale, priors, acceleration, acceleration_scale
+    )
 
 
 jax.tree_util.register_pytree_node(Weights, _flatten_weights, _unflatten_weights)
@@ -835,7 +847,8 @@ def weighted_residuals(problem: FitProblem, params: Parameters, local=None):
     """The objective's residuals, each weighted so that ``J`` is the sum of their squares:
     ``({term: per trial (T, k) rows, or (n,) for the prior}, max_r |Φ_r|/s_r)``, tracking rows
     ``(T, 3P)``, force and moment rows ``(T, 3)`` (zero off the measured frames and without
-    dynamics); `local` as in `_trial`, one per trial."""
+    dynamics), acceleration rows ``(T, n_dof)`` (`acceleration_rows`); `local` as in `_trial`,
+    one per trial."""
     w = problem.weights
     results = _trials(problem, params, local)
     frames, measured = problem._totals()
@@ -857,9 +870,29 @@ def weighted_residuals(problem: FitProblem, params: Parameters, local=None):
             else jnp.zeros((r["q"].shape[0], 3))
             for r, tr in zip(results, problem.trials, strict=True)
         ]
+    rows["acceleration"] = acceleration_rows(problem, params)
     rows["prior"] = jnp.sqrt(problem._prior_table()) * problem._prior_scale() * problem.flat_z(params)
     worst = jnp.max(jnp.stack([jnp.max(r["phi_max"]) for r in results]))
     return rows, worst
+
+
+def acceleration_weight(problem: FitProblem) -> jax.Array:
+    """``√(w_acc / (T n_dof)) / σ_a``: the weight of each frame's and driver's ``δθ̈`` in
+    `acceleration_rows` (``T`` the frames of every trial)."""
+    w, n_dof = problem.weights, problem.model.topology.n_dof
+    return jnp.sqrt(w.acceleration / (problem._totals()[0] * n_dof)) / w.acceleration_scale
+
+
+def acceleration_rows(problem: FitProblem, params: Parameters) -> list:
+    """Per trial the weighted accelerations of its `driver_spline` correction, ``(T, n_dof)``
+    rows ``√(w_acc / (T n_dof)) δθ̈ / σ_a`` (zero on padding), or ``(T, 0)`` without them."""
+    if params.driver_spline is None:
+        return [jnp.zeros((tr.t.shape[0], 0)) for tr in problem.trials]
+    rho = acceleration_weight(problem)
+    return [
+        rho * tr.counted[:, None] * (tr.basis[2] @ c)
+        for tr, c in zip(problem.trials, params.driver_spline, strict=True)
+    ]
 
 
 def objective(problem: FitProblem, params: Parameters):
