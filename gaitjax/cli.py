@@ -261,6 +261,10 @@ def _analyze(args: argparse.Namespace) -> int:
     try:  # before any work: a folder that cannot be written, or options that cannot run, lose nothing
         check_output(args.out)
         _check_noise(args)
+        if args.fit_acceleration and (args.fit or "off") in ("off", "segments"):
+            raise ValueError("--fit-acceleration weighs the dynamics pass: add --fit (or use gaitjax fit)")
+        if not args.fit_acceleration >= 0:
+            raise ValueError(f"--fit-acceleration must be 0 or more, got {args.fit_acceleration:g}")
     except ValueError as e:
         print(f"gaitjax {args.command}: {e}", file=sys.stderr)
         return 2
@@ -331,7 +335,13 @@ def _analyze(args: argparse.Namespace) -> int:
             from gaitjax.fitting import FIT_KINDS, fit_subject
 
             before = result.summary()["base_residuals"]["mass_orthogonal"]
-            result, fit = fit_subject(result, free=FIT_KINDS[args.fit], steps=args.fit_steps, progress=_progress(start))
+            result, fit = fit_subject(
+                result,
+                free=FIT_KINDS[args.fit],
+                steps=args.fit_steps,
+                acceleration=args.fit_acceleration,
+                progress=_progress(start),
+            )
             if args.fit != "segments":
                 before = fit.residuals["before"]
         result = _with_uncertainty(result, args, start)
@@ -549,6 +559,14 @@ def _analyze_arguments(parser: argparse.ArgumentParser) -> None:
         "--fit-steps",
         type=int,
         help="most Levenberg–Marquardt steps of the dynamics pass (default 15), or Adam steps of --fit segments (150)",
+    )
+    parser.add_argument(
+        "--fit-acceleration",
+        type=float,
+        default=0.0,
+        metavar="W",
+        help="weight of the dynamics pass's corrections' accelerations (default 0: the lowest residuals; 1000 keeps "
+        "the joint moments within a few N·m of the unfitted ones, at higher residuals)",
     )
     parser.add_argument(
         "--uncertainty",

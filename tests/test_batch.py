@@ -123,6 +123,14 @@ def _write(tmp_path, text: str) -> Path:
         (("mass = 80.0", "mass = 80.0\nfit_steps = 5"), r"line 20 \(\[subjects.S02\] fit_steps\): fit_steps needs"),
         (("mass = 80.0", 'mass = 80.0\nfit = "motion"\nfit_steps = 0'), r"fit_steps must be at least 1, got 0"),
         (("mass = 80.0", 'mass = 80.0\nfit = "motion"\nfit_steps = 2.5'), r"fit_steps must be a whole number, got 2.5"),
+        (
+            ("mass = 80.0", 'mass = 80.0\nfit = "segments"\nfit_acceleration = 1e3'),
+            r"fit_acceleration weighs the dynamics",
+        ),
+        (
+            ("mass = 80.0", 'mass = 80.0\nfit = "motion"\nfit_acceleration = -1.0'),
+            r"fit_acceleration must be 0 or more",
+        ),
         (('cutoff = "residual"', 'cutoff = "residual"\nsamples = "many"'), r"samples must be a whole number"),
     ],
 )

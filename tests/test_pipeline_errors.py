@@ -409,6 +409,11 @@ def test_guess_map_honours_aliases():
 def test_cli_usage_errors(tmp_path, capsys):
     code, err = _cli(capsys, "--markers", TRC, "--out", tmp_path)
     assert code == 2 and "--markers needs --forces too" in err
+    code, err = _cli(capsys, "--fit-acceleration", 1000, "--out", tmp_path / "a")
+    assert code == 2 and "--fit-acceleration weighs the dynamics pass: add --fit" in err
+    code, err = _cli(capsys, "--fit", "--fit-acceleration", -1, "--out", tmp_path / "b")
+    assert code == 2 and "--fit-acceleration must be 0 or more, got -1" in err
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()  # refused before any work
     code, err = _cli(capsys, "--markers", TRC, "--forces", MOT, "--out", tmp_path)
     assert code == 2 and "subject01_walk1.trc records no subject mass or height" in err
     assert "give --mass and --height" in err

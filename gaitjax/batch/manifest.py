@@ -24,6 +24,7 @@ fit = "motion"                  # optional: the dynamics pass over all the subje
                                 # (segments shared, corrections per trial; gaitjax.fitting.fit_trials),
                                 # "segments" (masses and centres of mass alone) or "off" (default)
 fit_steps = 15                  # optional: the fit's most steps, as gaitjax analyze --fit-steps
+fit_acceleration = 1000.0       # optional: the dynamics pass's acceleration weight, as --fit-acceleration
 
 [subjects.S01.trials.walk1]
 markers = "S01/walk1.trc"       # .c3d, .trc or .csv (required)
@@ -55,6 +56,7 @@ _SUBJECT_KEYS = {
     "segments": Path,
     "fit": str,
     "fit_steps": int,
+    "fit_acceleration": float,
     "trials": dict,
 }
 _FITS = ("off", "motion", "segments")  # gaitjax.fitting.FIT_KINDS, or none
@@ -104,6 +106,7 @@ class TrialSpec:
     noise: tuple[tuple[str, float], ...] = ()
     fit: str = "off"
     fit_steps: int | None = None
+    fit_acceleration: float = 0.0
 
     @property
     def name(self) -> str:
@@ -167,6 +170,15 @@ def load_manifest(path) -> Manifest:
                 raise where.error(header, "fit_steps", 'fit_steps needs a fit: add fit = "motion" (or "segments")')
             if spec["fit_steps"] < 1:
                 raise where.error(header, "fit_steps", f"fit_steps must be at least 1, got {spec['fit_steps']}")
+        if "fit_acceleration" in spec:
+            if spec.get("fit", "off") != "motion":
+                raise where.error(
+                    header, "fit_acceleration", 'fit_acceleration weighs the dynamics pass: add fit = "motion"'
+                )
+            if not spec["fit_acceleration"] >= 0:
+                raise where.error(
+                    header, "fit_acceleration", f"fit_acceleration must be 0 or more, got {spec['fit_acceleration']}"
+                )
         if not spec.get("trials"):
             raise where.error(header, None, f"subject {subject!r} has no [subjects.{subject}.trials.<name>] tables")
         for name, trial in spec["trials"].items():
@@ -222,6 +234,7 @@ def load_manifest(path) -> Manifest:
                     marker_map=marker_map,
                     fit=spec.get("fit", "off"),
                     fit_steps=spec.get("fit_steps"),
+                    fit_acceleration=float(spec.get("fit_acceleration", 0.0)),
                     noise=noise,
                     **files,
                     **options,

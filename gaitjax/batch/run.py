@@ -206,7 +206,9 @@ def analyze_subject(specs: tuple[TrialSpec, ...], out: str, *, plots: bool = Fal
     if fitted:
         try:
             trials = [results[name] for name in fitted]
-            pairs = fit_trials(trials, free=FIT_KINDS[specs[0].fit], steps=specs[0].fit_steps)
+            pairs = fit_trials(
+                trials, free=FIT_KINDS[specs[0].fit], steps=specs[0].fit_steps, acceleration=specs[0].fit_acceleration
+            )
         except Exception as e:  # noqa: BLE001  (the trials are still written, unfitted)
             error = f"the fit of subject {subject}: {type(e).__name__}: {e}"
         else:
@@ -308,6 +310,8 @@ def input_digest(spec: TrialSpec, fitted_with: tuple[TrialSpec, ...] = ()) -> st
     }
     if spec.fit_steps is not None:  # only where given: the digests of trials without it stay as they were
         what["options"]["fit_steps"] = spec.fit_steps
+    if spec.fit_acceleration:
+        what["options"]["fit_acceleration"] = spec.fit_acceleration
     if spec.ends != "odd":  # likewise
         what["options"]["ends"] = spec.ends
     if fitted_with:

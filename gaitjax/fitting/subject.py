@@ -125,8 +125,10 @@ def subject_problem(result: Result, free=("mass", "com"), knot_spacing: float = 
     return problem, bounds, loads
 
 
-def _problem(results, free, knot_spacing: float):
+def _problem(results, free, knot_spacing: float, acceleration: float = 0.0):
     """`subject_problem` of several trials of one subject: ``(FitProblem, Bounds, [Loads])``."""
+    if not acceleration >= 0:
+        raise ValueError(f"the acceleration weight must be 0 or more, got {acceleration}")
     first = results[0]
     for result in results:
         if result.subject.get("model") != "whole-body":
@@ -164,7 +166,9 @@ def _problem(results, free, knot_spacing: float):
         inertia=first.inertia,
         free=free,
         groups=_SEGMENT_GROUPS,
-        weights=PASS_WEIGHTS if motion else Weights(tracking=0.0, prior=SUBJECT_PRIOR),
+        weights=replace(PASS_WEIGHTS, acceleration=acceleration)
+        if motion
+        else Weights(tracking=0.0, prior=SUBJECT_PRIOR),
         derivatives="consistent" if motion else "mass_orthogonal",
         hold_mass=motion,
     )
@@ -179,6 +183,7 @@ def fit_subject(
     steps: int | None = None,
     optimizer=None,
     knot_spacing: float = KNOT_SPACING,
+    acceleration: float = 0.0,
     progress=None,
 ) -> tuple[Result, SubjectFit]:
     """A whole-body `Result` (`gaitjax.pipeline.analyze_trial`) made dynamically consistent by
@@ -198,9 +203,12 @@ def fit_subject(
 
     `steps`: the dynamics pass's most Levenberg–Marquardt steps (`fit_least_squares`, default
     `PASS_STEPS`), or optimizer steps of `optimizer` (default 150); `optimizer`: any optax
-    transformation (`fit`; the segments alone default to Adam, cosine-decayed).
+    transformation (`fit`; the segments alone default to Adam, cosine-decayed); `acceleration`:
+    the dynamics pass's weight ``w_acc`` of its corrections' accelerations (`Weights`; 0, the
+    default, lowers the residuals most, and moves the joint moments most: docs/validation.md).
     **Returns:** ``(Result, SubjectFit)``."""
     options = dict(free=free, steps=steps, optimizer=optimizer, knot_spacing=knot_spacing, progress=progress)
+    options["acceleration"] = acceleration
     return fit_trials([result], **options)[0]
 
 
@@ -211,6 +219,7 @@ def fit_trials(
     steps: int | None = None,
     optimizer=None,
     knot_spacing: float = KNOT_SPACING,
+    acceleration: float = 0.0,
     progress=None,
 ) -> list[tuple[Result, SubjectFit]]:
     """`fit_subject` of several trials of one subject at once: the segments' masses and centres
@@ -225,7 +234,7 @@ def fit_trials(
         raise ValueError("give at least one result")
     if progress is not None:
         progress("fit (compiling the objective's Jacobian)")
-    problem, bounds, loads = _problem(results, free, knot_spacing)
+    problem, bounds, loads = _problem(results, free, knot_spacing, acceleration)
     problem.prepare_evaluate(problem.initial)  # the fitted trials' programs compile beside the fit's
     if "driver_spline" in free and optimizer is None:
         report = fit_least_squares(problem, steps=steps or PASS_STEPS, bounds=bounds, progress=progress)
