@@ -12,7 +12,8 @@ axes: x forward, y up, z right), the joint angles' RMS change from IK (``*_Kinem
 against the IK file), and its joint actuators' RMS difference from OpenSim's inverse dynamics
 on the IK motion (``subject01_Setup_InverseDynamics.xml``) over the window: how far residual
 reduction moves each joint moment. gaitjax's: `fit_subject` with ``free=("mass", "com", "driver_spline")``
-(the first fit compiles; the median of the later ones is the warm time), base residuals of
+(the first fit compiles; the median of the later ones is the warm time), at the default
+weights and with `ACCELERATION`; base residuals of
 the ``fitted`` variant (lab axes: x forward, y up, z right), and its moments' RMS change from
 the ``consistent`` variant over the window, by OpenSim's coordinate names (`COORDINATES`).
 BLAS single-threaded.
@@ -38,6 +39,8 @@ import numpy as np  # noqa: E402
 from .suite import machine  # noqa: E402
 
 WINDOW = (0.75, 1.25)
+#: The pass is also run with its corrections' accelerations weighed (`fit_subject`'s `acceleration`).
+ACCELERATION = 1000.0
 
 _RRA = """
 import json, sys, time
@@ -120,9 +123,10 @@ def _figures(F, M) -> dict:
     return {"force_peak_n": peak(F), "force_rms_n": rms(F), "moment_peak_nm": peak(M), "moment_rms_nm": rms(M)}
 
 
-def run_gaitjax(steps: int | None, repeat: int) -> dict:
-    """The dynamics pass on the bundled walking trial: times, and the figures of the window and
-    of the measured frames before (the ``consistent`` variant) and after (``fitted``)."""
+def run_gaitjax(steps: int | None, repeat: int, acceleration: float = 0.0) -> dict:
+    """The dynamics pass on the bundled walking trial (its corrections' accelerations weighed by
+    `acceleration`): times, and the figures of the window and of the measured frames before (the
+    ``consistent`` variant) and after (``fitted``)."""
     import gaitjax  # noqa: F401  (float64)
     from gaitjax.examples import walking_example
     from gaitjax.fitting import fit_subject
@@ -131,7 +135,7 @@ def run_gaitjax(steps: int | None, repeat: int) -> dict:
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
-        fitted, sf = fit_subject(result, free=("mass", "com", "driver_spline"), steps=steps)
+        fitted, sf = fit_subject(result, free=("mass", "com", "driver_spline"), steps=steps, acceleration=acceleration)
         times.append(time.perf_counter() - t0)
     t = result.t
     window = (t >= WINDOW[0] - 1e-9) & (t <= WINDOW[1] + 1e-9)
@@ -180,6 +184,7 @@ def main(argv=None) -> int:
     if not args.skip_rra:
         out["opensim_rra"] = run_rra(args.anchors)
     out["gaitjax"] = run_gaitjax(args.steps, args.repeat)
+    out[f"gaitjax_acceleration_{ACCELERATION:g}"] = run_gaitjax(args.steps, args.repeat, ACCELERATION)
     text = json.dumps(out, indent=1)
     print(text)
     if args.out:

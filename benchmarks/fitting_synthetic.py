@@ -16,8 +16,9 @@ every centre of mass 2 cm off on each axis.
 For each end and case (noise level) it reports the joint moments' RMS error against the exact ones
 (every angle driver; and per region: legs, trunk and head, arms) before and after
 `fit_least_squares` of ``("mass", "com", "driver_spline")`` with the weights and bounds of
-`gaitjax.fitting.fit_subject`'s pass (in the last case with the residual terms at weight 1
-and ``σ_p`` of 2 mm, the size of the noise; no case compiles what the first did); the same
+`gaitjax.fitting.fit_subject`'s pass (in the third case with the residual terms at weight 1
+and ``σ_p`` of 2 mm, the size of the noise; in the last two with the corrections'
+accelerations weighed, ``w_acc`` 1000; no case compiles what the first did); the same
 error with the true segments on the unfitted kinematics (what the data's own errors leave,
 whatever the segments); the base residual force's RMS; how many of the 16 segment masses
 moved toward the truth. BLAS single-threaded.
@@ -62,6 +63,8 @@ CASES = {
         0.01,
         dict(force=1.0, moment=1.0, point_scale=0.002),
     ),
+    "no noise, no hip offset, accelerations weighed": (0.0, 0.0, dict(acceleration=1000.0)),
+    "1.5 mm noise, 1 cm hip offset, accelerations weighed": (0.0015, 0.01, dict(acceleration=1000.0)),
 }
 GROUPS = {seg: bodies for seg, (_, bodies, _, _) in SEGMENTS.items()}
 REGIONS = {"legs": ("hip_", "knee_", "ankle_"), "arms": ("sternoclavicular", "clavicle", "acromio", "shoulder",
@@ -178,7 +181,7 @@ def run_case(wb, exact, loads, true_moment, noise: float, hip: float, weights: d
     return {
         "noise_mm": 1e3 * noise,
         "hip_offset_mm": 1e3 * hip,
-        "weights": {k: getattr(pass_.weights, k) for k in ("force", "moment", "point_scale")},
+        "weights": {k: getattr(pass_.weights, k) for k in ("force", "moment", "point_scale", "acceleration")},
         "moment_rms_error_nm": {
             "before": errors(before),
             "after": errors(after),

@@ -383,7 +383,7 @@ def _analyze(args: argparse.Namespace) -> int:
         if fit.changes:
             m = fit.changes["marker_rmse_mm"]
             (angle, da), (accelerated, dd), (loaded, dm) = (
-                fit.changes[k]["largest_angle"]
+                fit.changes[k]["largest_joint"]
                 for k in ("driver_rms_change", "driver_acceleration_rms_change", "moment_rms_change")
             )
             print(

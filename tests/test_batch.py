@@ -490,11 +490,11 @@ def test_a_fitted_subject_shares_its_segments_over_its_trials(sequential, study,
             ("fit_angle_change_max_deg", "driver_rms_change"),
             ("fit_moment_change_max_nm", "moment_rms_change"),
         ):
-            name, value = fits[trial][key]["largest_angle"]
+            name, value = fits[trial][key]["largest_joint"]
             assert (
                 float(rows[f"S01/{trial}"][column])
                 == value
-                == max(v for n, v in fits[trial][key]["per_driver"].items() if not n.startswith("pelvis_t"))
+                == max(v for n, v in fits[trial][key]["per_driver"].items() if not n.startswith("pelvis_"))
             ), (column, name)
     walk, noisy = (np.loadtxt(tmp_path / "S01" / t / "moments_fitted.csv", delimiter=",", skiprows=1) for t in fits)
     assert np.abs(walk - noisy).max() > 0  # each trial its own corrections

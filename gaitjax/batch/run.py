@@ -429,8 +429,8 @@ def _row(
         }
         if "marker_rmse_mm" in fit:
             row["fit_marker_rmse_mm"] = fit["marker_rmse_mm"]["after"]
-            row["fit_angle_change_max_deg"] = fit["driver_rms_change"]["largest_angle"][1]
-            row["fit_moment_change_max_nm"] = fit["moment_rms_change"]["largest_angle"][1]
+            row["fit_angle_change_max_deg"] = fit["driver_rms_change"]["largest_joint"][1]
+            row["fit_moment_change_max_nm"] = fit["moment_rms_change"]["largest_joint"][1]
     for name, sd in summary.get("uncertainty", {}).get("sd_rms", {}).items():
         if name.startswith(("hip_", "knee_", "ankle_")):  # within-trial: RMS SD over the trial
             row[f"uncertainty_sd_{name}"] = sd

@@ -20,7 +20,9 @@ blocks summed):
   column of the point rows, and a reverse sweep per residual component (force and moment,
   summed over frames; the same linearization transposed, not a second pass through the
   pipeline) every frame's row of the dynamic terms; the chain rule through the four
-  cubic B-splines nonzero at a frame gives the coefficients' columns.
+  cubic B-splines nonzero at a frame gives the coefficients' columns;
+- the acceleration rows (`acceleration_rows`) are linear in the coefficients: their columns
+  are the B-splines' second derivatives, without a tangent.
 
 ``JᵣᵀJᵣ`` is assembled frame by frame: banded in each trial's coefficients (bandwidth
 ``4 n_dof − 1``), dense in the whole-subject entries, and solved by a banded Cholesky

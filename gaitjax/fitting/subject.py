@@ -75,7 +75,7 @@ class SubjectFit:
     masses and centres of mass alone: the ``mass_orthogonal`` variant over the trial); `changes`
     plain numbers of what moved (marker RMSE; per driver the RMS of the correction, of its
     acceleration and of the change of the driver's moment, fitted against consistent, each with
-    its largest angle driver; centres of mass) and
+    its largest joint; centres of mass) and
     `frames` `(T,)` the frames the residual terms weighed; both empty without driver corrections."""
 
     report: object
@@ -317,12 +317,12 @@ def _pass_result(result: Result, problem, report, inertia, loads, masses, index:
         return float(1e3 * np.sqrt(np.mean(np.sum(np.asarray(out["point_error"]) ** 2, axis=-1))))
 
     com = 1e3 * (np.asarray(inertia.com) - np.asarray(result.inertia.com))
-    angles = [d.name for d in topo.drivers if d.kind != "position"]
+    joints = [d.name for d in topo.drivers if d.kind == "angle"]  # (the base's moments are its residuals)
 
     def by_driver(unit: str, values: dict) -> dict:
-        """`values` per driver, and the angle driver of the largest (``largest_angle``)."""
-        largest = max(angles, key=values.__getitem__, default=None)
-        return {"unit": unit, "per_driver": values, "largest_angle": [largest, values.get(largest)]}
+        """`values` per driver, and the joint of the largest (``largest_joint``)."""
+        largest = max(joints, key=values.__getitem__, default=None)
+        return {"unit": unit, "per_driver": values, "largest_joint": [largest, values.get(largest)]}
 
     changes = {
         "marker_rmse_mm": {"before": marker_rmse(before), "after": marker_rmse(after)},
