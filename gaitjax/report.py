@@ -221,7 +221,8 @@ def write_outputs(
     `subject`, `trial`: the names in `cycles.csv` (default trial: the marker file's name).
     `fit`: a `gaitjax.fitting.SubjectFit` (then `result` is the fitted one): adds `fit.json`
     (parameters before and after, objective history, each term's share, base residuals before
-    and after) and `fit.png` (the objective's history).
+    and after, each driver's change) and `fit.png` (the objective's history; after the dynamics
+    pass the residuals before and after and each joint's change of angle, acceleration and moment).
     `extra`: called with the (temporary) folder once every file is in it, returns more files
     to write there, name (of `OUTPUT_NAMES`) → text: a cohort's ``status.json``.
     `progress`: called with each group of files' name as it starts (tables, cycles, plots).
@@ -404,7 +405,7 @@ def plot_cycles(cycles: GaitCycles, png: str, *, title: str | None = None, bands
 def _plot_fit(fit, png: str, result: Result) -> None:
     """The objective's history; after the dynamics pass also the base residual force and
     moment before (``consistent``) and after (``fitted``), the measured frames shaded, and each
-    driver's RMS change."""
+    joint's RMS change of angle, of angular acceleration and of moment."""
     if "fitted" not in result.dynamics:
         fig, ax = _figure(figsize=(6, 3.6))
         ax.semilogy(np.asarray(fit.report.history))
@@ -414,14 +415,15 @@ def _plot_fit(fit, png: str, result: Result) -> None:
         ax.set_title(f"fit of {', '.join(fit.free)}: {fit.report.status}", fontsize=9, y=1.0)
         _save(fig, png)
         return
-    fig, axes = _figure(2, 2, figsize=(13, 7.2), squeeze=False)
+    fig, axes = _figure(2, 3, figsize=(16, 7.2), squeeze=False)
+    fig.subplots_adjust(left=1.3 / 16)  # room for the joints' names
     ax = axes[0, 0]
     ax.semilogy(np.asarray(fit.report.history))
     ax.set_xlabel("step")
     ax.set_ylabel("objective")
     ax.set_title(f"fit of {', '.join(fit.free)}: {fit.report.status}", fontsize=9, y=1.0)
     measured = np.asarray(fit.frames, dtype=float)
-    for ax, what, unit in ((axes[0, 1], "base_force", "N"), (axes[1, 0], "base_moment", "N·m")):
+    for ax, what, unit in ((axes[0, 1], "base_force", "N"), (axes[0, 2], "base_moment", "N·m")):
         for i, (axis, colour) in enumerate(zip("xyz", ("tab:red", "tab:green", "tab:blue"), strict=True)):
             for v, style, when in (("consistent", ":", "before"), ("fitted", "-", "after")):
                 values = np.asarray(getattr(result.dynamics[v], what))[:, i]
@@ -430,11 +432,20 @@ def _plot_fit(fit, png: str, result: Result) -> None:
         ax.set_xlabel("time (s); shaded: loads measured")
         ax.set_ylabel(f"{what.replace('_', ' ')} ({unit})")
         ax.legend(fontsize=7, ncol=3)
-    ax = axes[1, 1]
+    drivers = result.model.topology.drivers
+    joints = [d.name for d in drivers if d.kind == "angle"]
+    base = [d.name for d in drivers if d.kind == "position"]
     change = fit.changes["driver_rms_change"]["per_driver"]
-    ax.barh(np.arange(len(change)), list(change.values()), color="0.4")
-    ax.set_yticks(np.arange(len(change)), list(change), fontsize=5)
-    ax.set_xlabel("RMS change (deg; mm for the base's position)")
+    for ax, key, label in (
+        (axes[1, 0], "driver_rms_change", "RMS change of angle (deg)"),
+        (axes[1, 1], "driver_acceleration_rms_change", "RMS change of angular acceleration (deg/s²)"),
+        (axes[1, 2], "moment_rms_change", "RMS change of joint moment (N·m)"),
+    ):
+        values = fit.changes[key]["per_driver"]
+        ax.barh(np.arange(len(joints)), [values[n] for n in joints], color="0.4")
+        ax.set_yticks(np.arange(len(joints)), joints if ax is axes[1, 0] else [], fontsize=5)
+        ax.set_xlabel(label)
+    axes[1, 0].set_title("the base's position: " + " / ".join(f"{change[n]:.1f}" for n in base) + " mm", fontsize=8)
     _save(fig, png)
 
 
