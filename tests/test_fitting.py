@@ -152,11 +152,11 @@ def test_dynamics_pass_gradients_match_finite_differences(pass_problem):
         fd_check(problem, params, grad, kind)
 
 
-def test_acceleration_term_weighs_the_corrections_accelerations(pass_problem):
+def test_acceleration_term_weighs_the_corrections_accelerations(pendulum_trial, pass_problem):
     """The acceleration term is ``w_acc / (T n_dof) Σ (B̈ c)² / σ_a²`` of the corrections' own
     accelerations (the B-splines' second derivatives, `bspline_basis`, by NumPy), nothing else:
     zero without corrections, and with a weight of zero the other terms are those of the
-    objective without it."""
+    objective without it; a negative or NaN weight, or a scale of zero, is refused."""
     rng = np.random.default_rng(11)
     c = 0.05 * rng.standard_normal(pass_problem.reference.driver_spline[0].shape)
     params = replace(pass_problem.initial, driver_spline=(jnp.asarray(c),))
@@ -170,6 +170,12 @@ def test_acceleration_term_weighs_the_corrections_accelerations(pass_problem):
     assert float(plain["acceleration"]) == 0.0 and float(weighted.terms(pass_problem.initial)[1]["acceleration"]) == 0.0
     for term in ("tracking", "force", "moment", "prior"):
         assert float(terms[term]) == float(plain[term]), term
+    tree, trial, inertia = pendulum_trial
+    for bad in (dict(acceleration=-1.0), dict(acceleration=float("nan")), dict(acceleration_scale=0.0)):
+        with pytest.raises(ValueError, match="the weight must be finite and 0 or more, the scale positive"):
+            fitting.fit_problem(
+                tree.model, [trial], inertia=inertia, free=pass_problem.free, weights=fitting.Weights(**bad)
+            )
 
 
 def test_smooth_corrections_are_exact_tree_kinematics(pendulum_trial, pass_problem):

@@ -655,6 +655,11 @@ def fit_problem(
     bad = [(k, v) for k, v in weights.priors if k not in KINDS or not v >= 0]
     if bad:
         raise ValueError(f"Weights.priors {bad}: give (kind, weight ≥ 0) pairs with kinds from {KINDS}")
+    if not (np.isfinite(weights.acceleration) and weights.acceleration >= 0 and weights.acceleration_scale > 0):
+        raise ValueError(
+            f"Weights(acceleration={weights.acceleration}, acceleration_scale={weights.acceleration_scale}): the "
+            "weight must be finite and 0 or more, the scale positive (rad/s²)"
+        )
     group_of, group_names = _group_index(topo, inertia, groups)
     loose = _pose_read_bases(topo)
     if loose and inertia is not None and (weights.force or weights.moment) and {"lengths", "angles"} & set(free):
