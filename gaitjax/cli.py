@@ -391,6 +391,11 @@ def _analyze(args: argparse.Namespace) -> int:
                 f"({angle}), of angular acceleration {dd:.0f}°/s² ({accelerated}), of joint moment {dm:.1f} N·m "
                 f"({loaded}): compare moments_fitted.csv with moments_consistent.csv"
             )
+            if not args.fit_acceleration:
+                print(
+                    "  the residuals fell by accelerations the markers cannot rule out; --fit-acceleration 1000 "
+                    "weighs them, for joint moments closer to the unfitted ones at higher residuals (docs/guide.md)"
+                )
     _print_warnings(result)
     if result.status == "flagged":
         flags = [n for n, p in c["plausibility"].items() if p["status"] == "flagged"]
