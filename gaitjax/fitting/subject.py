@@ -207,9 +207,8 @@ def fit_subject(
     the dynamics pass's weight ``w_acc`` of its corrections' accelerations (`Weights`; 0, the
     default, lowers the residuals most, and moves the joint moments most: docs/validation.md).
     **Returns:** ``(Result, SubjectFit)``."""
-    options = dict(free=free, steps=steps, optimizer=optimizer, knot_spacing=knot_spacing, progress=progress)
-    options["acceleration"] = acceleration
-    return fit_trials([result], **options)[0]
+    options = dict(free=free, steps=steps, optimizer=optimizer, knot_spacing=knot_spacing, acceleration=acceleration)
+    return fit_trials([result], **options, progress=progress)[0]
 
 
 def fit_trials(
