@@ -6,6 +6,7 @@ same numbers, also when one of them dies."""
 
 import csv
 import json
+import multiprocessing
 import os
 import shutil
 import signal
@@ -348,10 +349,17 @@ def test_a_lower_body_c3d_alone_runs_with_the_model_analyze_picks(tmp_path):
 @pytest.mark.slow
 def test_a_local_dask_cluster_of_two_workers_gives_the_same_numbers_when_one_dies(sequential, study, tmp_path):
     """The worker analysing the walking trial is killed (SIGKILL) a second into it: the trial
-    is retried on the other worker, and every number is still that of the sequential run."""
+    is retried on the other worker, and every number is still that of the sequential run. The
+    workers start with gaitjax imported (forked from a server that imported it) and one
+    OpenBLAS thread, and this process's environment is left as it was."""
     pytest.importorskip("distributed")
+    blas = os.environ.get("OPENBLAS_NUM_THREADS")
     client = batch.local_client(2)
     try:
+        assert os.environ.get("OPENBLAS_NUM_THREADS") == blas
+        state = client.run(lambda: ("gaitjax.batch.run" in sys.modules, os.environ.get("OPENBLAS_NUM_THREADS")))
+        forked = "forkserver" in multiprocessing.get_all_start_methods()
+        assert set(state.values()) == {(forked, "1")}, state
         pids = client.run(os.getpid)
         with ThreadPoolExecutor(1) as pool:
             running = pool.submit(batch.run, study / "study.toml", tmp_path, client=client, progress=False)

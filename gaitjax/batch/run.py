@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import multiprocessing
 import os
 import shutil
 import time
@@ -125,10 +126,20 @@ def _tasks(manifest: Manifest) -> list[tuple[TrialSpec, ...]]:
 def local_client(workers: int):
     """A Dask client of a local cluster of `workers` processes, one thread each, whose programs
     share the cores among them (`gaitjax.programs.threads`); a worker lost twice fails its trial.
-    Needs the ``distributed`` extra (``pip install 'gaitjax[distributed]'``)."""
+    Needs the ``distributed`` extra (``pip install 'gaitjax[distributed]'``).
+
+    The workers are forked from one server process that has imported Dask and gaitjax (Python's
+    ``forkserver``, preloaded; where the platform has one): a worker starts with its imports
+    done, where a spawned one does them itself, and the cluster closes in 0.1 s instead of 0.8
+    (24 walking trials on 2 workers, median of 6 runs interleaved: 10.9 s, spawned 13.2 s;
+    2026-12-25, a 2-core AMD EPYC). The server holds no JAX backend (importing gaitjax starts
+    none), so each worker starts its own. The server and its workers have this process's
+    environment with ``OPENBLAS_NUM_THREADS=1``: OpenBLAS reads it once, at NumPy's import, so
+    it is set when the server starts (and this process's own is left as it was)."""
     try:
         import dask
         from distributed import Client, LocalCluster
+        from distributed.utils import get_mp_context
     except ImportError:
         raise ImportError("gaitjax batch --workers needs Dask: pip install 'gaitjax[distributed]'") from None
     # Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which turns off glibc's
@@ -144,13 +155,24 @@ def local_client(workers: int):
             "distributed.worker.profile.enabled": False,
         }
     )
-    cluster = LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=None,
-        env={"OPENBLAS_NUM_THREADS": "1", "GAITJAX_THREADS": str(max(1, (os.cpu_count() or 1) // workers))},
-    )
+    if "forkserver" in multiprocessing.get_all_start_methods():  # not on Windows: spawned there
+        dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"})
+        get_mp_context().set_forkserver_preload(["distributed", __name__])
+    blas = os.environ.get("OPENBLAS_NUM_THREADS")
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"  # the server's, if this call starts it
+    try:
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            env={"OPENBLAS_NUM_THREADS": "1", "GAITJAX_THREADS": str(max(1, (os.cpu_count() or 1) // workers))},
+        )
+    finally:
+        if blas is None:
+            del os.environ["OPENBLAS_NUM_THREADS"]
+        else:
+            os.environ["OPENBLAS_NUM_THREADS"] = blas
     return Client(cluster)
 
 
