@@ -704,7 +704,7 @@ def test_trials_of_one_subject_share_the_segments_and_keep_their_own_corrections
     own corrections, and since the two trials are the same, so are their corrections and fitted
     tables (the normal equations are symmetric in the trials); each trial runs through the
     programs of one trial, so the trial alone then compiles nothing; a trial of another
-    subject's segment lengths is refused."""
+    subject's segment lengths is refused, and so is an acceleration weight without corrections."""
     from gaitjax.examples import walking_example
 
     result = walking_example().analyze()
@@ -722,3 +722,5 @@ def test_trials_of_one_subject_share_the_segments_and_keep_their_own_corrections
     other = replace(result, model=replace(result.model, lengths=result.model.lengths * 1.08))
     with pytest.raises(ValueError, match="fits one subject"):
         fitting.fit_trials([result, other], free=("mass", "com", "driver_spline"))
+    with pytest.raises(ValueError, match="weighs the dynamics pass's kinematic corrections"):
+        fitting.fit_subject(result, free=("mass", "com"), acceleration=1000.0)  # the segments alone have none

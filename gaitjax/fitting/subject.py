@@ -129,6 +129,11 @@ def _problem(results, free, knot_spacing: float, acceleration: float = 0.0):
     """`subject_problem` of several trials of one subject: ``(FitProblem, Bounds, [Loads])``."""
     if not acceleration >= 0:
         raise ValueError(f"the acceleration weight must be 0 or more, got {acceleration}")
+    if acceleration and "driver_spline" not in free:
+        raise ValueError(
+            "the acceleration weight weighs the dynamics pass's kinematic corrections: fit them "
+            '(free with "driver_spline", the default) or leave acceleration at 0'
+        )
     first = results[0]
     for result in results:
         if result.subject.get("model") != "whole-body":
@@ -205,7 +210,8 @@ def fit_subject(
     `PASS_STEPS`), or optimizer steps of `optimizer` (default 150); `optimizer`: any optax
     transformation (`fit`; the segments alone default to Adam, cosine-decayed); `acceleration`:
     the dynamics pass's weight ``w_acc`` of its corrections' accelerations (`Weights`; 0, the
-    default, lowers the residuals most, and moves the joint moments most: docs/validation.md).
+    default, lowers the residuals most, and moves the joint moments most: docs/validation.md;
+    refused where ``free`` has no ``driver_spline``, no corrections to weigh).
     **Returns:** ``(Result, SubjectFit)``."""
     options = dict(free=free, steps=steps, optimizer=optimizer, knot_spacing=knot_spacing, acceleration=acceleration)
     return fit_trials([result], **options, progress=progress)[0]
