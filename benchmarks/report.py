@@ -268,8 +268,9 @@ def markdown(res: dict, previous: str = "") -> str:
             "",
             f"Inside a worker a trial takes {co['in_worker_s']['median']:.2f} s (median; reading, analysis, "
             f"tables), {co['in_worker_plots_s']['median']:.2f} s with its plots; the rest of a batch's wall time is "
-            "starting the cluster and its workers (importing JAX, loading the programs) and the cohort's own tables "
-            "and plots. The cost per trial as the cohort grows (`--workers 2`, the first n trials):",
+            "starting the cluster (a server process imports JAX and gaitjax once; the workers are forked from it), "
+            "each worker loading the programs, and the cohort's own tables and plots. The cost per trial as the "
+            "cohort grows (`--workers 2`, the first n trials):",
             "",
             "| trials | wall s | s per trial | trials per minute | s per trial inside a worker |",
             "|---:|---:|---:|---:|---:|",
