@@ -347,19 +347,28 @@ def test_a_lower_body_c3d_alone_runs_with_the_model_analyze_picks(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_local_dask_cluster_of_two_workers_gives_the_same_numbers_when_one_dies(sequential, study, tmp_path):
+def test_a_local_dask_cluster_of_two_workers_gives_the_same_numbers_when_one_dies(
+    sequential, study, tmp_path, monkeypatch
+):
     """The worker analysing the walking trial is killed (SIGKILL) a second into it: the trial
     is retried on the other worker, and every number is still that of the sequential run. The
-    workers start with gaitjax imported (forked from a server that imported it) and one
-    OpenBLAS thread, and this process's environment is left as it was."""
+    workers start with gaitjax imported (forked from a server that imported it), one OpenBLAS
+    thread and this process's environment as it is now, which is left as it was."""
     pytest.importorskip("distributed")
     blas = os.environ.get("OPENBLAS_NUM_THREADS")
+    monkeypatch.setenv("GAITJAX_TEST_MARK", str(time.time_ns()))  # set after any earlier cluster's server started
     client = batch.local_client(2)
     try:
         assert os.environ.get("OPENBLAS_NUM_THREADS") == blas
-        state = client.run(lambda: ("gaitjax.batch.run" in sys.modules, os.environ.get("OPENBLAS_NUM_THREADS")))
+        state = client.run(
+            lambda: (
+                "gaitjax.batch.run" in sys.modules,
+                os.environ.get("OPENBLAS_NUM_THREADS"),
+                os.environ.get("GAITJAX_TEST_MARK"),
+            )
+        )
         forked = "forkserver" in multiprocessing.get_all_start_methods()
-        assert set(state.values()) == {(forked, "1")}, state
+        assert set(state.values()) == {(forked, "1", os.environ["GAITJAX_TEST_MARK"])}, state
         pids = client.run(os.getpid)
         with ThreadPoolExecutor(1) as pool:
             running = pool.submit(batch.run, study / "study.toml", tmp_path, client=client, progress=False)

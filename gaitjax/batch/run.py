@@ -133,9 +133,11 @@ def local_client(workers: int):
     done, where a spawned one does them itself, and the cluster closes in 0.1 s instead of 0.8
     (24 walking trials on 2 workers, median of 6 runs interleaved: 10.9 s, spawned 13.2 s;
     2026-12-25, a 2-core AMD EPYC). The server holds no JAX backend (importing gaitjax starts
-    none), so each worker starts its own. The server and its workers have this process's
-    environment with ``OPENBLAS_NUM_THREADS=1``: OpenBLAS reads it once, at NumPy's import, so
-    it is set when the server starts (and this process's own is left as it was)."""
+    none), so each worker starts its own. Each worker gets this process's environment as it is
+    at this call, with ``OPENBLAS_NUM_THREADS=1``; what is read at import (OpenBLAS's threads,
+    JAX's configuration variables) is the server's, from the environment of the call that
+    started it, and OpenBLAS's is set to 1 there while it starts (this process's own is left as
+    it was)."""
     try:
         import dask
         from distributed import Client, LocalCluster
@@ -158,16 +160,11 @@ def local_client(workers: int):
     if "forkserver" in multiprocessing.get_all_start_methods():  # not on Windows: spawned there
         dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"})
         get_mp_context().set_forkserver_preload(["distributed", __name__])
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", GAITJAX_THREADS=str(max(1, (os.cpu_count() or 1) // workers)))
     blas = os.environ.get("OPENBLAS_NUM_THREADS")
     os.environ["OPENBLAS_NUM_THREADS"] = "1"  # the server's, if this call starts it
     try:
-        cluster = LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            env={"OPENBLAS_NUM_THREADS": "1", "GAITJAX_THREADS": str(max(1, (os.cpu_count() or 1) // workers))},
-        )
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None, env=env)
     finally:
         if blas is None:
             del os.environ["OPENBLAS_NUM_THREADS"]
