@@ -127,9 +127,7 @@ def subject_problem(result: Result, free=("mass", "com"), knot_spacing: float = 
 
 def _problem(results, free, knot_spacing: float, acceleration: float = 0.0):
     """`subject_problem` of several trials of one subject: ``(FitProblem, Bounds, [Loads])``."""
-    if not acceleration >= 0:
-        raise ValueError(f"the acceleration weight must be 0 or more, got {acceleration}")
-    if acceleration and "driver_spline" not in free:
+    if acceleration and "driver_spline" not in free:  # with them, fit_problem checks the weight's value
         raise ValueError(
             "the acceleration weight weighs the dynamics pass's kinematic corrections: fit them "
             '(free with "driver_spline", the default) or leave acceleration at 0'
